@@ -1,0 +1,27 @@
+"""The ``pcnl-rig`` subcommands, one module each.
+
+Every module has ``add_parser(subparsers)``, which adds its parser and sets ``func`` to a function taking the parsed
+arguments and returning the exit code.  Modules import their heavy dependencies inside that function, so
+``pcnl-rig --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+
+#: Order of the commands in ``pcnl-rig --help``.
+COMMAND_MODULES = ("demo", "run", "sim", "inspect", "export", "compare", "fit", "sweep", "model", "view")
+
+Handler = Callable[[argparse.Namespace], int]
+
+
+def not_built(parser: argparse.ArgumentParser, what: str, issue: int) -> None:
+    """Mark a command as not built yet: it parses its arguments, then says so plainly and exits non-zero."""
+
+    def handler(args: argparse.Namespace) -> int:
+        from pcnl_rig.errors import NotBuiltError
+
+        raise NotBuiltError(f"'{what}' is not built yet in this version (tracked as issue {issue}).")
+
+    parser.set_defaults(func=handler)

@@ -1,0 +1,1 @@
+"""pcnl_rig.sim_doubles."""
