@@ -24,7 +24,7 @@ class Wrench:
     mz: float = 0.0
 
     @classmethod
-    def from_seq(cls, values: "list[float] | tuple[float, ...] | np.ndarray") -> Wrench:
+    def from_seq(cls, values: list[float] | tuple[float, ...] | np.ndarray) -> Wrench:
         fx, fy, fz, mx, my, mz = (float(v) for v in values)
         return cls(fx, fy, fz, mx, my, mz)
 
@@ -62,7 +62,7 @@ class Pose:
     rz: float = 0.0
 
     @classmethod
-    def from_seq(cls, values: "list[float] | tuple[float, ...] | np.ndarray") -> Pose:
+    def from_seq(cls, values: list[float] | tuple[float, ...] | np.ndarray) -> Pose:
         x, y, z, rx, ry, rz = (float(v) for v in values)
         return cls(x, y, z, rx, ry, rz)
 
@@ -95,7 +95,7 @@ class Pose:
         s = np.sin(angle / 2)
         return (float(axis[0] * s), float(axis[1] * s), float(axis[2] * s), float(np.cos(angle / 2)))
 
-    def translated(self, delta_m: "np.ndarray | list[float]") -> Pose:
+    def translated(self, delta_m: np.ndarray | list[float]) -> Pose:
         """The same orientation, moved by ``delta_m`` (base frame)."""
         d = np.asarray(delta_m, dtype=float)
         return Pose(self.x + d[0], self.y + d[1], self.z + d[2], self.rx, self.ry, self.rz)

@@ -24,7 +24,7 @@ class FrozenModel(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", strict=False, validate_default=True)
 
 
-def _allowed(err: dict[str, Any]) -> str:
+def _allowed(err: Any) -> str:
     """The allowed range or kind for one pydantic error, in words."""
     ctx = err.get("ctx") or {}
     kind = err.get("type", "")

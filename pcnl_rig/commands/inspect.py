@@ -7,6 +7,10 @@ import argparse
 from pcnl_rig.commands import not_built
 
 
-def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
-    p = sub.add_parser("inspect", help="summarise a recorded run (topics, counts, rates, status, gaps)", description="summarise a recorded run (topics, counts, rates, status, gaps).")
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "inspect",
+        help="summarise a recorded run (topics, counts, rates, status, gaps)",
+        description="summarise a recorded run (topics, counts, rates, status, gaps).",
+    )
     not_built(p, "pcnl-rig inspect", 6)

@@ -7,6 +7,8 @@ import argparse
 from pcnl_rig.commands import not_built
 
 
-def add_parser(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
-    p = sub.add_parser("sweep", help="run a Monte Carlo sensitivity study", description="run a Monte Carlo sensitivity study.")
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "sweep", help="run a Monte Carlo sensitivity study", description="run a Monte Carlo sensitivity study."
+    )
     not_built(p, "pcnl-rig sweep", 9)
