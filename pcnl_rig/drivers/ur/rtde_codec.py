@@ -10,7 +10,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Union
+from typing import TypeAlias
 
 from pcnl_rig.errors import DecodeError, ProtocolError
 
@@ -54,7 +54,7 @@ IN_USE = "IN_USE"
 # Text message levels.
 LEVEL_EXCEPTION, LEVEL_ERROR, LEVEL_WARNING, LEVEL_INFO = 0, 1, 2, 3
 
-Value = Union[float, int, bool, tuple[float, ...], tuple[int, ...]]
+Value: TypeAlias = float | int | bool | tuple[float, ...] | tuple[int, ...]
 
 
 # --- records -----------------------------------------------------------------------------------------------------
@@ -137,8 +137,9 @@ class DataPackage:
     data: bytes
 
 
-Message = Union[RequestProtocolVersion, ProtocolVersionReply, GetURControlVersion, URControlVersion, TextMessage,
-                SetupOutputs, SetupInputs, SetupReply, Start, Pause, ControlReply, DataPackage]
+Message: TypeAlias = (RequestProtocolVersion | ProtocolVersionReply | GetURControlVersion | URControlVersion
+                      | TextMessage | SetupOutputs | SetupInputs | SetupReply | Start | Pause | ControlReply
+                      | DataPackage)
 
 
 # --- recipes -----------------------------------------------------------------------------------------------------
