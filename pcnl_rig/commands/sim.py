@@ -1,10 +1,19 @@
-"""`pcnl-rig sim serve`: run the simulated devices as a process, for demos and other tools' CI."""
+"""`pcnl-rig sim serve`: run the simulated devices as a process, for demos and other tools' CI.
+
+The first line printed is JSON saying where the doubles serve; a rig file pointing at them follows (and is written to
+``--rig-out`` when given), so another tool can connect with ``--rig that.toml``.  It runs until interrupted (Ctrl-C or
+SIGTERM).
+"""
 
 from __future__ import annotations
 
 import argparse
-
-from pcnl_rig.commands import not_built
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
+from types import FrameType
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -16,8 +25,51 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     simsub = p.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", required=True)
     serve = simsub.add_parser(
         "serve",
-        help="start the doubles and print where they serve (JSON, first line)",
-        description="Start the simulated devices and print where they serve.",
+        help="start the doubles and print where they serve (JSON, first line) and a rig file",
+        description="Start the simulated UR controller and FT300 around one shared gel world, print where they "
+        "serve as JSON on the first line, then a rig file pointing at them; run until interrupted.",
     )
     serve.add_argument("--only", choices=["ur", "ft300"], help="start only one double")
-    not_built(serve, "pcnl-rig sim serve", 4)
+    serve.add_argument("--params", default="gel10", help="model preset name or parameter TOML (default: gel10)")
+    serve.add_argument("--frequency", type=float, default=125.0, choices=[125.0, 500.0],
+                       help="RTDE frequency: 125 (CB3) or 500 (e-Series)")
+    serve.add_argument("--seed", type=int, default=0, help="seed of the sensor noise and injected faults")
+    serve.add_argument("--rig-out", type=Path, help="also write the rig file here")
+    serve.add_argument("--no-noise", action="store_true", help="a noiseless, unbiased sensor")
+    serve.set_defaults(func=serve_forever)
+
+
+def _load_params(spec: str) -> object:
+    from pcnl_rig import model
+
+    if spec in model.PRESETS:
+        return model.preset(spec)
+    return model.load_params(spec)
+
+
+def serve_forever(args: argparse.Namespace) -> int:
+    from pcnl_rig.config import rig_to_toml
+    from pcnl_rig.sim_doubles.simrig import SimRig
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    ft300_options = {"noise": False} if args.no_noise else {}
+    with SimRig(params=_load_params(args.params), seed=args.seed, ur_frequency_hz=args.frequency,
+                with_ur=args.only in (None, "ur"), with_ft300=args.only in (None, "ft300"),
+                ft300_options=ft300_options) as sim:
+        info = sim.addresses.as_dict()
+        rig_text = rig_to_toml(sim.rig)
+        if args.rig_out is not None:
+            args.rig_out.write_text(rig_text, encoding="utf-8")
+            info["rig_file"] = str(args.rig_out)
+        print(json.dumps(info), flush=True)
+        print(rig_text, flush=True)
+        sys.stdout.flush()
+        while not stop.wait(0.5):
+            pass
+    return 0

@@ -1,0 +1,198 @@
+"""The simulated rig's world: the gel scene, the needle in it, and the wrench the sensor feels.
+
+One :class:`World` is shared by the simulated UR controller and the simulated FT300, so the sensor feels what the arm
+does.  The UR double calls :meth:`World.set_tcp` every control cycle (it implements the double's ``MotionWorld``
+protocol); the FT300 double calls :meth:`World.wrench_at` at 100 Hz (its ``WrenchSource`` protocol).
+
+Geometry: the needle lies along the tool z axis and the TCP is the needle tip.  Each gel volume of the
+:class:`GelScene` has a flat surface with an outward normal (default +z of the base frame) and an entry site on it; the
+tip depth is its distance below the surface of the volume whose footprint it is in.  Each volume owns one model
+stepper, so every volume remembers its own puncture history ("fresh gel" per volume, as in the thesis' second setup).
+
+Sign convention (documented for the driver and the runner): the wrench is the force the needle exerts on the sensor,
+in the sensor frame (z along the needle, pointing from the flange to the tip).  Insertion resistance pushes the needle
+back towards the flange, so it shows as *negative* ``fz``; the runner's axial force is ``-fz`` of the zeroed wrench.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pcnl_rig.config import ToolConfig
+from pcnl_rig.records import Pose, Wrench, rotvec_to_matrix
+
+GRAVITY_M_S2 = 9.81
+
+
+@dataclass(frozen=True, slots=True)
+class GelVolume:
+    """One gel volume: an entry site on its flat surface (base frame, m) and its extent."""
+
+    name: str
+    entry_m: tuple[float, float, float]
+    #: Half-width of the volume's footprint around the entry site (m): a tip outside it is not in this volume.
+    radius_m: float = 0.03
+    #: Gel thickness below the surface (m).
+    depth_m: float = 0.20
+    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+    def tip_depth_m(self, tip: np.ndarray) -> float | None:
+        """Depth of ``tip`` below this volume's surface (m; ≤ 0 above it), or None when outside its footprint."""
+        n = np.asarray(self.normal, dtype=float)
+        rel = tip - np.asarray(self.entry_m, dtype=float)
+        depth = -float(rel @ n)
+        lateral = rel + depth * n
+        if float(np.linalg.norm(lateral)) > self.radius_m or depth > self.depth_m:
+            return None
+        return depth
+
+
+#: Entry sites of the default scene: four separate gel volumes (the thesis' second setup), surfaces at z = 0.10 m.
+DEFAULT_SITES: tuple[tuple[float, float, float], ...] = (
+    (0.40, -0.12, 0.10),
+    (0.40, -0.04, 0.10),
+    (0.40, 0.04, 0.10),
+    (0.40, 0.12, 0.10),
+)
+
+
+@dataclass(frozen=True, slots=True)
+class GelScene:
+    """The gel volumes on the table."""
+
+    volumes: tuple[GelVolume, ...] = field(default_factory=tuple)
+
+    @classmethod
+    def default(cls) -> GelScene:
+        return cls.from_sites(DEFAULT_SITES)
+
+    @classmethod
+    def from_sites(cls, sites: Sequence[Sequence[float]], radius_m: float = 0.03, depth_m: float = 0.20) -> GelScene:
+        """A scene with one gel volume per entry site ``(x, y, z_surface)`` (base frame, m)."""
+        return cls(
+            tuple(
+                GelVolume(f"site{i}", (float(s[0]), float(s[1]), float(s[2])), radius_m=radius_m, depth_m=depth_m)
+                for i, s in enumerate(sites)
+            )
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class ContactState:
+    """What the needle feels at one instant (for tests and live views)."""
+
+    t_mono_ns: int = 0
+    volume: str | None = None
+    depth_m: float = 0.0
+    velocity_m_s: float = 0.0
+    axial_force_n: float = 0.0
+    lateral_force_n: tuple[float, float] = (0.0, 0.0)
+
+
+class World:
+    """The shared scene stepped by the UR double and sampled by the FT300 double.
+
+    :param scene: the gel volumes.
+    :param params: model parameters (a :class:`pcnl_rig.model.ModelParams`, or a preset name).
+    :param tool: the tool mounting (sensor frame, TCP offset, payload).
+    :param dt_s: the model's step; longer control cycles are sub-stepped.
+    """
+
+    def __init__(self, scene: GelScene | None = None, params: object = "gel10", tool: ToolConfig | None = None,
+                 dt_s: float = 0.002) -> None:
+        from pcnl_rig import model
+
+        self.scene = scene if scene is not None else GelScene.default()
+        self.params = model.preset(params) if isinstance(params, str) else params
+        self.tool = tool if tool is not None else ToolConfig()
+        self.dt_s = dt_s
+        self._lock = threading.Lock()
+        self._steppers = {v.name: model.InsertionStepper(self.params, dt_s=dt_s) for v in self.scene.volumes}
+        self._last_t: dict[str, float] = {}
+        self._last_depth: dict[str, float] = {}
+        self._pose = Pose()
+        self._state = ContactState()
+        # Lever arm from the sensor origin to the tip, in the sensor frame (both on the tool z axis by construction).
+        self._tip_from_sensor_m = float(self.tool.tcp_offset[2] - self.tool.sensor_frame[2])
+
+    # -- MotionWorld (called by the UR double every control cycle) -------------------------------------------------
+    def set_tcp(self, t_mono_ns: int, pose: Pose, tcp_speed: tuple[float, ...]) -> None:
+        """Advance the physics to ``t_mono_ns`` with the tip at ``pose`` moving at ``tcp_speed`` (base frame)."""
+        tip = pose.position
+        axis = pose.tool_z()
+        velocity = float(np.asarray(tcp_speed[:3], dtype=float) @ axis)
+        t_s = t_mono_ns / 1e9
+        active: ContactState | None = None
+        for volume in self.scene.volumes:
+            depth = volume.tip_depth_m(tip)
+            if depth is None:
+                continue
+            out = self._advance(volume.name, t_s, depth, velocity)
+            lateral = getattr(out, "lateral_force_n", (0.0, 0.0))
+            state = ContactState(t_mono_ns, volume.name, depth, velocity, float(out.axial_force_n),
+                                 (float(lateral[0]), float(lateral[1])))
+            if active is None or abs(state.axial_force_n) > abs(active.axial_force_n):
+                active = state
+        with self._lock:
+            self._pose = pose
+            self._state = active if active is not None else ContactState(t_mono_ns, None, 0.0, velocity)
+
+    def _advance(self, name: str, t_s: float, depth_m: float, velocity_m_s: float) -> object:
+        """Step one volume's model to ``t_s``, sub-stepping a long control cycle with interpolated depth."""
+        stepper = self._steppers[name]
+        last_t = self._last_t.get(name)
+        last_depth = self._last_depth.get(name, depth_m)
+        self._last_t[name] = t_s
+        self._last_depth[name] = depth_m
+        if last_t is None or t_s - last_t > 1.0:
+            # First contact with this volume, or a long pause: no history to interpolate over.
+            return stepper.step(t_s, depth_m, velocity_m_s)
+        n = max(1, math.ceil((t_s - last_t) / self.dt_s - 1e-9))
+        out = None
+        for k in range(1, n + 1):
+            f = k / n
+            out = stepper.step(last_t + f * (t_s - last_t), last_depth + f * (depth_m - last_depth), velocity_m_s)
+        return out
+
+    def tool_force_n(self) -> float:
+        """Magnitude of the contact force on the tool (N): the UR double's protective-stop input."""
+        with self._lock:
+            s = self._state
+        return math.hypot(s.axial_force_n, s.lateral_force_n[0], s.lateral_force_n[1])
+
+    # -- WrenchSource (called by the FT300 double) -------------------------------------------------------------------
+    def wrench_at(self, t_mono_ns: int) -> Wrench:
+        """The true wrench in the sensor frame (N, N·m): contact force plus the payload's weight, no bias or noise."""
+        with self._lock:
+            s = self._state
+            pose = self._pose
+        # Contact: axial resistance along −z, lateral forces along the sensor's x and y; they act at the tip.
+        f_contact = np.array([s.lateral_force_n[0], s.lateral_force_n[1], -s.axial_force_n])
+        r_tip = np.array([0.0, 0.0, self._tip_from_sensor_m])
+        # Payload weight, rotated into the sensor frame (sensor axes = tool axes), acting at half the tip lever arm.
+        rot = rotvec_to_matrix(pose.rotvec)
+        f_gravity = rot.T @ np.array([0.0, 0.0, -self.tool.payload_kg * GRAVITY_M_S2])
+        r_cm = r_tip / 2
+        force = f_contact + f_gravity
+        moment = np.cross(r_tip, f_contact) + np.cross(r_cm, f_gravity)
+        return Wrench(*(float(v) for v in force), *(float(v) for v in moment))
+
+    # -- introspection ----------------------------------------------------------------------------------------------
+    @property
+    def contact(self) -> ContactState:
+        with self._lock:
+            return self._state
+
+    def reset(self) -> None:
+        """Fresh gel in every volume."""
+        with self._lock:
+            for stepper in self._steppers.values():
+                stepper.reset()
+            self._last_t.clear()
+            self._last_depth.clear()
+            self._state = ContactState()
