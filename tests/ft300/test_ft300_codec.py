@@ -1,0 +1,181 @@
+"""FT300 codec: golden frames of the reference, Modbus round trips, and the stream parser's resynchronisation."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from pcnl_rig.drivers.ft300 import codec
+from pcnl_rig.errors import DecodeError, DeviceFault, ProtocolError
+from pcnl_rig.records import Wrench
+
+REF_WRENCH = Wrench(1.23, -4.56, 10.00, 0.123, -0.456, 1.000)
+
+
+def h(text: str) -> bytes:
+    return bytes.fromhex(text)
+
+
+def test_crc_check_value() -> None:
+    assert codec.crc16(b"123456789") == 0x4B37
+
+
+@pytest.mark.parametrize(
+    ("request_", "golden"),
+    [
+        (codec.ReadRequest(180, 1), "09 03 00 B4 00 01 C5 64"),
+        (codec.READ_WRENCH, "09 03 00 B4 00 06 84 A6"),
+        (codec.START_STREAM, "09 10 01 9A 00 01 02 02 00 CD CA"),
+        (codec.READ_FIRMWARE, "09 03 01 F4 00 03 44 8D"),
+        (codec.READ_SERIAL, "09 03 01 FE 00 04 25 4D"),
+        (codec.READ_YEAR, "09 03 02 02 00 01 25 3A"),
+    ],
+)
+def test_requests_match_golden_frames(request_: codec.Request, golden: str) -> None:
+    assert request_.encode() == h(golden)
+    assert codec.decode_request(h(golden)) == request_
+
+
+def test_read_reply_golden() -> None:
+    golden = h("09 03 0C 00 7B FE 38 03 E8 00 7B FE 38 03 E8 3F EE")
+    regs = codec.counts_to_registers(codec.wrench_to_counts(REF_WRENCH))
+    assert codec.encode_read_reply(regs) == golden
+    decoded = codec.decode_read_reply(golden, codec.READ_WRENCH)
+    assert codec.counts_to_wrench(codec.registers_to_counts(decoded)) == REF_WRENCH
+
+
+def test_write_echo_golden() -> None:
+    golden = h("09 10 01 9A 00 01 21 52")
+    assert codec.encode_write_reply(410, 1) == golden
+    codec.decode_write_reply(golden, codec.START_STREAM)
+
+
+@pytest.mark.parametrize(
+    ("wrench", "golden"),
+    [
+        (REF_WRENCH, "20 4E 7B 00 38 FE E8 03 7B 00 38 FE E8 03 5B 4E"),
+        (Wrench(), "20 4E 00 00 00 00 00 00 00 00 00 00 00 00 62 AF"),
+        (Wrench(fx=200.0), "20 4E 20 4E 00 00 00 00 00 00 00 00 00 00 82 39"),
+    ],
+)
+def test_stream_frames_golden(wrench: Wrench, golden: str) -> None:
+    assert codec.encode_stream_frame(wrench) == h(golden)
+    assert codec.decode_stream_frame(h(golden)) == wrench
+
+
+def test_stream_frame_errors() -> None:
+    good = bytearray(codec.encode_stream_frame(REF_WRENCH))
+    with pytest.raises(DecodeError, match="CRC"):
+        codec.decode_stream_frame(bytes(good[:-1]) + bytes([good[-1] ^ 1]))
+    with pytest.raises(DecodeError, match="16"):
+        codec.decode_stream_frame(bytes(good[:-1]))
+
+
+def test_exception_reply_is_a_device_fault() -> None:
+    frame = codec.encode_exception_reply(codec.FC_READ_HOLDING, 2)
+    assert codec.reply_is_exception(frame)
+    with pytest.raises(DeviceFault, match="illegal data address"):
+        codec.decode_read_reply(frame, codec.READ_WRENCH)
+
+
+def test_reply_mismatches() -> None:
+    with pytest.raises(DecodeError, match="CRC"):
+        codec.decode_read_reply(h("09 03 0C 00 7B FE 38 03 E8 00 7B FE 38 03 E8 3F EF"), codec.READ_WRENCH)
+    reply = codec.encode_read_reply([1, 2, 3])
+    with pytest.raises(ProtocolError, match="expected 12"):
+        codec.decode_read_reply(reply, codec.READ_WRENCH)
+    with pytest.raises(ProtocolError, match="slave"):
+        codec.decode_read_reply(codec.encode_read_reply([0] * 6, slave=8), codec.READ_WRENCH)
+
+
+def test_counts_saturate_instead_of_wrapping() -> None:
+    assert codec.wrench_to_counts(Wrench(fx=400.0, fy=-400.0, mz=40.0)) == (32767, -32768, 0, 0, 0, 32767)
+
+
+def test_parser_keeps_frames_across_false_header_and_corruption() -> None:
+    real = [codec.encode_stream_frame(Wrench(fx=200.0, fz=float(k))) for k in range(3)]
+    corrupted = bytearray(codec.encode_stream_frame(Wrench(fy=1.0)))
+    corrupted[-1] ^= 0xFF
+    # A false header right before a real frame: its 16-byte window overlaps the real frame and fails the CRC.
+    data = b"\x20\x4e\x01" + real[0] + bytes(corrupted) + real[1] + b"\x20" + real[2]
+    p = codec.StreamParser()
+    out = []
+    for k in range(0, len(data), 5):
+        out += p.feed(data[k : k + 5])
+    assert [codec.counts_to_wrench(c) for c in out] == [Wrench(fx=200.0, fz=float(k)) for k in range(3)]
+    assert p.counters.frames == 3
+    assert p.counters.crc_failures >= 2
+    assert p.counters.resyncs == 3
+    assert p.counters.bytes_skipped == 3 + 16 + 1
+
+
+counts_st = st.tuples(*[st.integers(-32768, 32767)] * 6)
+# Values that plant false headers: 0x4E20 (200.00 N) in a field, or a 0x20 high byte followed by a 0x4E low byte.
+tricky_counts_st = st.tuples(*[st.sampled_from([0x4E20, 0x204E, 0x2000, 0x20FF, 0x4E, 0x4E4E, -1, 0])] * 6)
+garbage_st = st.one_of(
+    st.binary(max_size=40),
+    st.lists(st.sampled_from([b"\x20\x4e", b"\x20", b"\x4e", b"\xff", b"\x00"]), max_size=8).map(b"".join),
+)
+
+
+def _valid_windows(data: bytes) -> set[int]:
+    return {o for o in range(len(data) - 15) if data[o : o + 2] == codec.HEADER and codec.crc_ok(data[o : o + 16])}
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    frames=st.lists(st.one_of(counts_st, tricky_counts_st), min_size=1, max_size=25),
+    garbage=st.lists(garbage_st, min_size=26, max_size=26),
+    corrupt=st.lists(st.booleans(), min_size=25, max_size=25),
+    cuts=st.lists(st.integers(1, 40), min_size=1, max_size=60),
+)
+def test_parser_never_loses_a_valid_frame(
+    frames: list[tuple[int, ...]], garbage: list[bytes], corrupt: list[bool], cuts: list[int]
+) -> None:
+    data = bytearray()
+    real_offsets: list[int] = []
+    expected: list[tuple[int, ...]] = []
+    for k, counts in enumerate(frames):
+        data += garbage[k]
+        frame = bytearray(codec.encode_stream_counts(counts))
+        if corrupt[k]:
+            frame[14] ^= 0x5A  # a corrupted CRC: this frame is garbage now
+            data += frame
+            continue
+        real_offsets.append(len(data))
+        expected.append(counts)
+        data += frame
+    data += garbage[-1]
+    blob = bytes(data)
+    # Random garbage passes the CRC with probability 1/65536; if hypothesis builds such a spurious frame overlapping
+    # a real one, no framing could tell them apart, so that case is outside the claim.
+    spurious = _valid_windows(blob) - set(real_offsets)
+    assume(not any(abs(s - r) < codec.FRAME_LEN for s in spurious for r in real_offsets))
+
+    parser = codec.StreamParser()
+    out: list[tuple[int, ...]] = []
+    pos = 0
+    k = 0
+    while pos < len(blob):
+        step = cuts[k % len(cuts)]
+        out += parser.feed(blob[pos : pos + step])
+        pos += step
+        k += 1
+    # Every real frame comes out, in order; extra frames can only be the spurious valid windows of the garbage.
+    it = iter(out)
+    assert all(any(got == want for got in it) for want in expected)
+    assert len(expected) <= len(out) <= len(expected) + len(spurious)
+    assert parser.counters.frames == len(out)
+    assert parser.buffered < codec.FRAME_LEN
+
+
+@settings(max_examples=200, deadline=None)
+@given(counts=counts_st)
+def test_stream_and_register_round_trip(counts: tuple[int, ...]) -> None:
+    frame = codec.encode_stream_counts(counts)
+    assert struct.unpack_from("<6h", frame, 2) == counts
+    assert codec.StreamParser().feed(frame) == [counts]
+    assert codec.registers_to_counts(codec.counts_to_registers(counts)) == counts
