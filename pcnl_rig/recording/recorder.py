@@ -1,0 +1,519 @@
+"""The recorder: every run one MCAP file, written by one thread behind a bounded queue.
+
+Producers (drivers' reader threads, the runner, logging) call the typed helpers from any thread; a helper only puts a
+tuple on a deque and returns, so nobody ever waits for the disk.  The writer thread encodes, writes, flushes at least
+once per ``flush_interval_s`` (so a crash loses at most about that much) and fsyncs at phase boundaries, at
+``run_stop`` and on close.  When the queue is full a data sample is dropped *and counted*; the writer then records a
+``/log`` warning saying how many, and ``run_stop`` and :attr:`Recorder.stats` report them.  Events, logs and run
+records are never dropped (they are rare, and they explain the run).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import platform
+import socket
+import sys
+import threading
+import uuid
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, Literal
+
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+
+from pcnl_rig import __version__
+from pcnl_rig.errors import RigError
+from pcnl_rig.recording import encode
+from pcnl_rig.recording import topics as t
+from pcnl_rig.recording.metadata import encode_metadata
+from pcnl_rig.recording.schemas import schema_bytes
+from pcnl_rig.records import RobotState, Wrench, WrenchSample
+from pcnl_rig.timebase import HostClock, monotonic_ns, wall_ns
+
+if TYPE_CHECKING:
+    from pcnl_rig.recording.rerun_sink import RerunSink
+
+log = logging.getLogger(__name__)
+
+RunStatus = Literal["success", "abort", "fail"]
+RUN_STATUSES: tuple[str, ...] = ("success", "abort", "fail")
+
+_DATA_TOPICS = {"robot": (t.UR_STATE, t.UR_TCP_POSE), "wrench": (t.FT300_WRENCH_RAW, t.FT300_WRENCH),
+                "needle": (t.NEEDLE,), "prediction": (t.MODEL_PREDICTION,)}
+#: How long close() waits for the writer to drain its queue before calling the recording failed.
+_CLOSE_TIMEOUT_S = 120.0
+#: The writer polls the queue this often when idle (producers never signal, to stay cheap).
+_IDLE_POLL_S = 0.01
+
+
+class RecordingError(RigError):
+    """The recording could not be opened, written or closed."""
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderStats:
+    """A snapshot of the recorder's counters.
+
+    :param written: messages written per topic.
+    :param dropped: messages dropped per topic because the queue was full or the recorder closed.
+    :param queue_high_water: the most items the queue ever held.
+    :param queue_size: the queue's bound.
+    """
+
+    written: dict[str, int]
+    dropped: dict[str, int]
+    queue_high_water: int
+    queue_size: int
+    queued: int
+    flushes: int
+    fsyncs: int
+    error: str = ""
+    view_error: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def dropped_total(self) -> int:
+        return sum(self.dropped.values())
+
+
+class Recorder:
+    """Records one run to one MCAP file; a context manager.
+
+    :param path: the ``.mcap`` file to create (parents are created; an existing file is never overwritten).
+    :param run_start: run metadata (run id, operator, protocol name and hash, rig, gel batch, sensor identity and
+        zero offsets, …); software versions, host and clock anchors are added where missing.
+    :param attachments: name → (bytes, media type), e.g. the protocol and rig files as run.
+    :param queue_size: bound of the queue in front of the writer thread (items; a wrench sample is one item).
+    :param flush_interval_s: the writer ends a chunk and flushes the file at least this often.
+    :param view: a live rerun view fed from the writer thread.
+    :raises RecordingError: the file exists or cannot be created.
+    """
+
+    def __init__(self, path: str | Path, *, run_start: Mapping[str, object],
+                 attachments: Mapping[str, tuple[bytes, str]] | None = None, queue_size: int = 200_000,
+                 flush_interval_s: float = 1.0, view: RerunSink | None = None, chunk_size: int = 1024 * 1024,
+                 compression: Literal["zstd", "lz4", "none"] = "zstd") -> None:
+        if queue_size < 1 or flush_interval_s <= 0:
+            raise ValueError("queue_size must be ≥ 1 and flush_interval_s > 0")
+        self.path = Path(path)
+        self._capacity = queue_size
+        self._flush_interval_ns = int(flush_interval_s * 1e9)
+        self._clock = HostClock.now()
+        self._queue: deque[tuple[Any, ...]] = deque()
+        self._wake = threading.Event()
+        self._drop_lock = threading.Lock()
+        self._dropped: dict[str, int] = {}
+        self._dropped_reported = 0
+        self._high_water = 0
+        self._written: dict[str, int] = {topic: 0 for topic in t.TOPICS}
+        self._seq: dict[int, int] = {}
+        self._flushes = 0
+        self._fsyncs = 0
+        self._stopped = False
+        self._closing = False
+        self._closed = False
+        self._error: BaseException | None = None
+        self._view = view
+        self._view_error = ""
+        self.run_start = self._complete_run_start(run_start)
+        self.run_id = str(self.run_start["run_id"])
+        self._file = self._open(compression, chunk_size, attachments or {})
+        if view is not None:
+            self._start_view(view)
+        self._thread = threading.Thread(target=self._run, name=f"recorder:{self.path.name}", daemon=True)
+        self._thread.start()
+
+    # ----------------------------------------------------------------- opening
+    def _complete_run_start(self, given: Mapping[str, object]) -> dict[str, object]:
+        info: dict[str, object] = {
+            "run_id": uuid.uuid4().hex,
+            "start_wall_ns": self._clock.wall_anchor_ns,
+            "clock_mono_anchor_ns": self._clock.mono_anchor_ns,
+            "clock_wall_anchor_ns": self._clock.wall_anchor_ns,
+            "host": socket.gethostname(),
+            "software": _software_versions(),
+        }
+        info.update(given)
+        return info
+
+    def _open(self, compression: str, chunk_size: int,
+              attachments: Mapping[str, tuple[bytes, str]]) -> Any:
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            f = open(self.path, "xb")  # noqa: SIM115 - closed in close(); "x": never overwrite a recording
+        except FileExistsError as err:
+            raise RecordingError(f"{self.path} already exists: refusing to overwrite a recording "
+                                 f"(choose another run name or move the old file)") from err
+        except OSError as err:
+            raise RecordingError(f"cannot create the recording {self.path}: {err}") from err
+        try:
+            comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+            w = Writer(f, chunk_size=chunk_size, compression=comp)
+            w.start(profile="", library=f"pcnl-rig/{__version__}")
+            schema_ids: dict[str, int] = {}
+            self._channels: dict[str, int] = {}
+            for spec in t.TOPICS.values():
+                if spec.schema_name not in schema_ids:
+                    schema_ids[spec.schema_name] = w.register_schema(
+                        name=spec.schema_name, encoding=SchemaEncoding.JSONSchema, data=schema_bytes(spec.schema_name))
+                meta = {"description": spec.description, **spec.metadata}
+                self._channels[spec.topic] = w.register_channel(
+                    topic=spec.topic, message_encoding=MessageEncoding.JSON,
+                    schema_id=schema_ids[spec.schema_name], metadata=meta)
+            w.add_metadata(t.RUN_START, encode_metadata(self.run_start))
+            now = wall_ns()
+            for name, (data, media_type) in attachments.items():
+                w.add_attachment(create_time=now, log_time=now, name=name, media_type=media_type, data=data)
+            w.flush()
+            os.fsync(f.fileno())
+        except RigError:
+            f.close()
+            raise
+        except Exception as err:
+            f.close()
+            raise RecordingError(f"cannot start the recording {self.path}: {err}") from err
+        self._writer = w
+        return f
+
+    def _start_view(self, view: RerunSink) -> None:
+        try:
+            view.start(run_id=self.run_id, mono_anchor_ns=self._clock.mono_anchor_ns)
+        except Exception as err:  # the live view is optional: never let it stop a recording
+            self._disable_view(err)
+
+    # ----------------------------------------------------------------- producers (any thread, never block)
+    def _put(self, item: tuple[Any, ...], kind: str | None) -> None:
+        """Queue ``item``; ``kind`` names the data stream (droppable) or is None for events/logs/run records."""
+        q = self._queue
+        n = len(q)
+        if self._closing or self._error is not None or (kind is not None and n >= self._capacity):
+            self._count_drop(_DATA_TOPICS[kind] if kind is not None else (item[-1],))
+            return
+        q.append(item)
+        if n >= self._high_water:
+            self._high_water = n + 1
+
+    def _count_drop(self, topics: tuple[str, ...]) -> None:
+        with self._drop_lock:
+            for topic in topics:
+                self._dropped[topic] = self._dropped.get(topic, 0) + 1
+
+    def record_robot_state(self, state: RobotState) -> None:
+        """Record one RTDE state package (writes ``/ur/state`` and ``/ur/tcp_pose``)."""
+        self._put((self._w_robot, state), "robot")
+
+    def record_wrench(self, sample: WrenchSample, zeroed: Wrench | None) -> None:
+        """Record one FT300 sample as received (``/ft300/wrench_raw``) and zeroed (``/ft300/wrench``, if given)."""
+        self._put((self._w_wrench, sample, zeroed), "wrench")
+
+    def record_needle(self, t_mono_ns: int, depth_mm: float, velocity_mm_s: float, axial_force_n: float) -> None:
+        """Record the needle's tip depth (mm), velocity (mm/s) and axial force (N) at host monotonic ``t_mono_ns``."""
+        self._put((self._w_needle, t_mono_ns, depth_mm, velocity_mm_s, axial_force_n), "needle")
+
+    def record_prediction(self, t_mono_ns: int, **fields: float) -> None:
+        """Record the model's live prediction (``depth_mm``, ``axial_force_n``, …)."""
+        self._put((self._w_prediction, t_mono_ns, fields), "prediction")
+
+    def event(self, kind: str, name: str, *, trial: int | None = None, **fields: object) -> None:
+        """Record an experiment event (``kind``: phase | command | safety_trip | note) with free fields.
+
+        :raises RecordingError: ``kind`` is not one of the event kinds.
+        """
+        if kind not in t.EVENT_KINDS:
+            raise RecordingError(f"event kind {kind!r} is not one of {', '.join(t.EVENT_KINDS)}")
+        self._put((self._w_event, monotonic_ns(), kind, name, trial, fields, t.EVENTS), None)
+
+    def phase(self, name: str, *, trial: int | None = None, **fields: object) -> None:
+        """Record a phase boundary and fsync the file there (asynchronously: the caller does not wait).
+
+        :raises RecordingError: the writer has failed (the run should not go on unrecorded).
+        """
+        self.check()
+        self.event("phase", name, trial=trial, **fields)
+        self._put((self._w_fsync, None, t.EVENTS), None)
+        self._wake.set()
+
+    def log(self, level: int | str, message: str, name: str = "", *, file: str = "", line: int = 0) -> None:
+        """Record a log line on ``/log``; ``level`` is a Python logging level (number or name)."""
+        lvl = level if isinstance(level, int) else logging.getLevelName(str(level).upper())
+        if not isinstance(lvl, int):
+            lvl = logging.INFO
+        self._put((self._w_log, monotonic_ns(), lvl, message, name, file, line, t.LOG), None)
+
+    def log_handler(self, level: int = logging.INFO) -> logging.Handler:
+        """A logging.Handler that records every log record on ``/log`` (attach it to the root logger for a run)."""
+        return _RecorderLogHandler(self, level)
+
+    def stop(self, status: RunStatus, reason: str = "", **fields: object) -> None:
+        """Write the ``run_stop`` record (status, reason, message counts) and fsync; only the first call counts.
+
+        :raises RecordingError: ``status`` is not success / abort / fail.
+        """
+        if status not in RUN_STATUSES:
+            raise RecordingError(f"run status {status!r} is not one of {', '.join(RUN_STATUSES)}")
+        if self._stopped:
+            return
+        self._stopped = True
+        self._put((self._w_stop, status, reason, fields, t.RUN_STOP), None)
+        self._wake.set()
+
+    def sync(self, timeout_s: float = 30.0) -> None:
+        """Block until everything recorded so far is written and fsynced (for tests and checkpoints).
+
+        :raises RecordingError: the writer failed or did not get there within ``timeout_s``.
+        """
+        done = threading.Event()
+        self._put((self._w_fsync, done, t.EVENTS), None)
+        self._wake.set()
+        while not done.wait(0.05):
+            self.check()
+            timeout_s -= 0.05
+            if timeout_s <= 0:
+                raise RecordingError(f"recording {self.path}: writer did not catch up within the timeout")
+        self.check()
+
+    def check(self) -> None:
+        """Raise if the writer thread has failed.
+
+        :raises RecordingError: the writer failed (disk full, file removed, …).
+        """
+        if self._error is not None:
+            raise RecordingError(f"recording {self.path} failed: {self._error}") from self._error
+
+    @property
+    def stats(self) -> RecorderStats:
+        """Counters: messages written and dropped per topic, queue high-water mark."""
+        with self._drop_lock:
+            dropped = dict(self._dropped)
+        return RecorderStats(written=dict(self._written), dropped=dropped, queue_high_water=self._high_water,
+                             queue_size=self._capacity, queued=len(self._queue), flushes=self._flushes,
+                             fsyncs=self._fsyncs, error=repr(self._error) if self._error else "",
+                             view_error=self._view_error)
+
+    @property
+    def clock(self) -> HostClock:
+        """The clock anchor of this run: ``log_time = clock.to_wall_ns(t_mono_ns)``."""
+        return self._clock
+
+    # ----------------------------------------------------------------- writer thread
+    def _write(self, topic: str, log_time_ns: int, payload: bytes) -> None:
+        cid = self._channels[topic]
+        seq = self._seq.get(cid, 0)
+        self._seq[cid] = seq + 1
+        self._writer.add_message(channel_id=cid, log_time=log_time_ns, publish_time=log_time_ns, sequence=seq,
+                                 data=payload)
+        self._written[topic] += 1
+
+    def _w_robot(self, s: RobotState) -> None:
+        lt = self._clock.to_wall_ns(s.t_mono_ns)
+        self._write(t.UR_STATE, lt, encode.robot_state_payload(lt, s))
+        self._write(t.UR_TCP_POSE, lt, encode.pose_payload(lt, s, t.FRAME_BASE))
+        if self._view is not None:
+            self._view_call(self._view.add_robot_state, s)
+
+    def _w_wrench(self, sample: WrenchSample, zeroed: Wrench | None) -> None:
+        lt = self._clock.to_wall_ns(sample.t_mono_ns)
+        self._write(t.FT300_WRENCH_RAW, lt, encode.wrench_sample_payload(lt, sample, t.FRAME_SENSOR))
+        if zeroed is not None:
+            self._write(t.FT300_WRENCH, lt, encode.wrench_payload(lt, sample.t_mono_ns, zeroed, t.FRAME_SENSOR))
+        if self._view is not None:
+            self._view_call(self._view.add_wrench, sample.t_mono_ns, zeroed if zeroed is not None else sample.wrench)
+
+    def _w_needle(self, t_mono_ns: int, depth_mm: float, velocity_mm_s: float, axial_force_n: float) -> None:
+        lt = self._clock.to_wall_ns(t_mono_ns)
+        self._write(t.NEEDLE, lt, encode.needle_payload(lt, t_mono_ns, depth_mm, velocity_mm_s, axial_force_n))
+        if self._view is not None:
+            self._view_call(self._view.add_needle, t_mono_ns, depth_mm, velocity_mm_s, axial_force_n)
+
+    def _w_prediction(self, t_mono_ns: int, fields: dict[str, float]) -> None:
+        lt = self._clock.to_wall_ns(t_mono_ns)
+        self._write(t.MODEL_PREDICTION, lt, encode.prediction_payload(lt, t_mono_ns, fields))
+        if self._view is not None:
+            self._view_call(self._view.add_prediction, t_mono_ns, fields)
+
+    def _w_event(self, t_mono_ns: int, kind: str, name: str, trial: int | None, fields: dict[str, Any],
+                 _topic: str) -> None:
+        lt = self._clock.to_wall_ns(t_mono_ns)
+        self._write(t.EVENTS, lt, encode.event_payload(lt, t_mono_ns, kind, name, trial, fields))
+        if self._view is not None:
+            self._view_call(self._view.add_event, t_mono_ns, kind, name)
+
+    def _w_log(self, t_mono_ns: int, level: int, message: str, name: str, file: str, line: int,
+               _topic: str) -> None:
+        lt = self._clock.to_wall_ns(t_mono_ns)
+        self._write(t.LOG, lt, encode.log_payload(lt, level, message, name, file, line))
+
+    def _w_fsync(self, done: threading.Event | None, _topic: str) -> None:
+        self._flush(fsync=True)
+        if done is not None:
+            done.set()
+
+    def _w_stop(self, status: str, reason: str, fields: dict[str, object], _topic: str) -> None:
+        self._report_drops()
+        stats = self.stats
+        now = wall_ns()
+        record: dict[str, object] = {
+            "status": status, "reason": reason, "stop_wall_ns": now,
+            "duration_s": (now - self._clock.wall_anchor_ns) / 1e9,
+            "message_counts": stats.written, "dropped": stats.dropped, "dropped_total": stats.dropped_total,
+            "queue_high_water": stats.queue_high_water, "queue_size": stats.queue_size,
+            **fields,
+        }
+        self._writer.add_metadata(t.RUN_STOP, encode_metadata(record))
+        self._flush(fsync=True)
+
+    def _flush(self, fsync: bool = False) -> None:
+        self._writer.flush()
+        self._flushes += 1
+        if fsync:
+            os.fsync(self._file.fileno())
+            self._fsyncs += 1
+        if self._view is not None:
+            self._view_call(self._view.flush)
+
+    def _report_drops(self) -> None:
+        """Say in the file itself that samples were dropped (nothing is dropped silently)."""
+        with self._drop_lock:
+            total = sum(self._dropped.values())
+            detail = ", ".join(f"{k}: {v}" for k, v in sorted(self._dropped.items()))
+        if total > self._dropped_reported:
+            self._w_log(monotonic_ns(), logging.WARNING,
+                        f"recorder queue full: {total - self._dropped_reported} messages dropped "
+                        f"({total} in total; {detail})", "pcnl_rig.recording", "", 0, t.LOG)
+            self._dropped_reported = total
+
+    def _view_call(self, fn: Callable[..., None], *args: Any) -> None:
+        try:
+            fn(*args)
+        except Exception as err:  # the live view is optional: recording goes on without it
+            self._disable_view(err)
+
+    def _disable_view(self, err: Exception) -> None:
+        self._view = None
+        self._view_error = f"{type(err).__name__}: {err}"
+        log.warning("live view disabled: %s", self._view_error)
+
+    def _run(self) -> None:
+        q = self._queue
+        next_flush = monotonic_ns() + self._flush_interval_ns
+        try:
+            while True:
+                n = 0
+                while q:
+                    item = q.popleft()
+                    item[0](*item[1:])
+                    n += 1
+                    if n & 1023 == 0 and monotonic_ns() >= next_flush:
+                        break  # a long backlog must not postpone the once-a-second flush
+                now = monotonic_ns()
+                if now >= next_flush:
+                    self._report_drops()
+                    self._flush()
+                    next_flush = now + self._flush_interval_ns
+                if self._closing and not q:
+                    return
+                if n == 0:
+                    self._wake.wait(_IDLE_POLL_S)
+                    self._wake.clear()
+        except BaseException as err:  # kept for check()/close(); producers then count what they cannot record
+            self._error = err
+            log.error("recording %s failed: %s", self.path, err)
+
+    # ----------------------------------------------------------------- closing
+    def close(self) -> None:
+        """Drain the queue, write the summary and footer, fsync and close; idempotent.
+
+        Writes ``run_stop`` with status "fail" first if :meth:`stop` was not called.
+
+        :raises RecordingError: the writer failed, or could not drain its queue in time.
+        """
+        if self._closed:
+            return
+        if not self._stopped:
+            self.stop("fail", "recorder closed without stop()")
+        self._closing = True
+        self._wake.set()
+        self._thread.join(_CLOSE_TIMEOUT_S)
+        self._closed = True
+        errors: list[str] = []
+        if self._thread.is_alive():
+            errors.append(f"writer still busy after {_CLOSE_TIMEOUT_S:.0f} s ({len(self._queue)} items queued)")
+        elif self._error is not None:
+            errors.append(f"writer failed: {self._error}")
+        else:
+            try:
+                self._writer.finish()
+                self._file.flush()
+                os.fsync(self._file.fileno())
+                self._fsyncs += 1
+            except Exception as err:
+                errors.append(f"cannot finish the file: {err}")
+        try:
+            self._file.close()
+        except OSError as err:
+            errors.append(f"cannot close the file: {err}")
+        if self._view is not None:
+            try:
+                self._view.close()
+            except Exception as err:
+                self._view_error = f"{type(err).__name__}: {err}"
+        with self._drop_lock:
+            late = sum(self._dropped.values()) - self._dropped_reported
+        if late > 0:
+            log.warning("recording %s: %d messages arrived after the recorder closed and were not recorded",
+                        self.path, late)
+        if errors:
+            raise RecordingError(f"recording {self.path}: " + "; ".join(errors)
+                                 + " — the file can still be loaded by a linear scan (load_run recovers it)")
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if not self._stopped:
+            if exc is None:
+                self.stop("fail", "recorder closed without stop()")
+            elif isinstance(exc, KeyboardInterrupt):
+                self.stop("abort", "interrupted (Ctrl-C)")
+            else:
+                self.stop("fail", f"{type(exc).__name__}: {exc}")
+        self.close()
+
+
+class _RecorderLogHandler(logging.Handler):
+    """Forwards log records to :meth:`Recorder.log` (non-blocking)."""
+
+    def __init__(self, recorder: Recorder, level: int) -> None:
+        super().__init__(level)
+        self._recorder = recorder
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self._recorder._closing:
+            return
+        try:
+            message = record.getMessage()
+            if record.exc_info:
+                message += "\n" + logging.Formatter().formatException(record.exc_info)
+            self._recorder.log(record.levelno, message, record.name, file=record.pathname, line=record.lineno)
+        except Exception:
+            self.handleError(record)
+
+
+def _software_versions() -> dict[str, str]:
+    versions = {"pcnl_rig": __version__, "python": sys.version.split()[0], "platform": platform.platform()}
+    from importlib.metadata import PackageNotFoundError, version
+
+    for pkg in ("mcap", "numpy", "pandas", "rerun-sdk"):
+        try:
+            versions[pkg] = version(pkg)
+        except PackageNotFoundError:
+            versions[pkg] = "not installed"
+    return versions
+
