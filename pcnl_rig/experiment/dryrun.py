@@ -1,0 +1,79 @@
+"""The dry run: print the plan (trials, phases, targets, durations, predicted peak forces) and its limit checks."""
+
+from __future__ import annotations
+
+from rich.console import Console, Group
+from rich.table import Table
+from rich.text import Text
+
+from pcnl_rig.errors import ConfigError
+from pcnl_rig.experiment.plan import Plan
+
+
+def _fmt_duration(seconds: float) -> str:
+    m, s = divmod(seconds, 60.0)
+    return f"{int(m)} min {s:04.1f} s" if m else f"{s:.1f} s"
+
+
+def trials_table(plan: Plan) -> Table:
+    """One row per trial: site, speed, depth, duration, predicted peak force."""
+    table = Table(title=f"{plan.protocol.name}: {len(plan.trials)} trial(s), about {_fmt_duration(plan.duration_s)}")
+    for col in ("trial", "site", "speed mm/s", "depth mm", "repeat", "duration", "predicted peak N"):
+        table.add_column(col, justify="right" if col not in ("site",) else "left")
+    for t in plan.trials:
+        peak = "—" if t.predicted_peak_n is None else f"{t.predicted_peak_n:.2f}"
+        table.add_row(str(t.index), t.site.name, f"{t.speed_mm_s:g}", f"{t.depth_mm:g}", str(t.repeat),
+                      _fmt_duration(t.duration_s), peak)
+    return table
+
+
+def phases_table(plan: Plan) -> Table:
+    """Every phase of every trial: target, speed, distance, duration."""
+    table = Table(title="phases")
+    for col in ("trial", "phase", "target x y z (m)", "depth mm", "mm/s", "dist mm", "duration"):
+        table.add_column(col, justify="left" if col in ("phase", "target x y z (m)") else "right", no_wrap=True)
+    for t in plan.trials:
+        for ph in t.phases:
+            target = "" if ph.target is None else f"{ph.target.x:.3f} {ph.target.y:.3f} {ph.target.z:.3f}"
+            table.add_row(str(t.index), ph.name, target, f"{ph.end_depth_mm:.1f}",
+                          f"{ph.speed_mm_s:g}" if ph.moves else "", f"{ph.distance_mm:.1f}" if ph.moves else "",
+                          _fmt_duration(ph.duration_s))
+    return table
+
+
+def checks_summary(plan: Plan) -> Text:
+    """One line per failed check, or a single line saying every target is within limits."""
+    n = len(plan.checks)
+    failed = plan.failed_checks(blocking=True)
+    warnings = plan.failed_checks(blocking=False)
+    text = Text()
+    if not failed:
+        text.append(f"limit checks: all {n} targets within limits", style="bold green")
+    for c in failed:
+        text.append(f"\nLIMIT  trial {c.trial} {c.phase}: {c.what} = {c.value:g} (allowed {c.limit})", style="bold red")
+    for c in warnings:
+        text.append(f"\nWARNING trial {c.trial}: {c.what} = {c.value:.2f} would trip the force limit ({c.limit})",
+                    style="yellow")
+    return text
+
+
+def render_plan(plan: Plan, console: Console, phases: bool = True) -> None:
+    """Print the whole plan and its checks: what ``pcnl-rig run --dry-run`` shows."""
+    parts: list[Table | Text] = [trials_table(plan)]
+    if phases:
+        parts.append(phases_table(plan))
+    parts.append(checks_summary(plan))
+    console.print(Group(*parts))
+
+
+def require_plan_ok(plan: Plan, source: str) -> None:
+    """Refuse a plan with any target beyond a limit.
+
+    :raises ConfigError: listing every failed check.
+    """
+    failed = plan.failed_checks(blocking=True)
+    if failed:
+        lines = [f"{source}: {len(failed)} target(s) beyond the limits"]
+        lines += [f"  {source}: trial {c.trial} {c.phase}: {c.what} = {c.value:g} (allowed: {c.limit})"
+                  for c in failed]
+        raise ConfigError("\n".join(lines))
