@@ -404,7 +404,7 @@ class StreamParser:
             crc = table[crc ^ w[5]]
             crc = table[crc ^ w[6]]
             if crc == w[7]:
-                out.append(_unpack_counts(buf, j + 2))  # type: ignore[arg-type]
+                out.append(_unpack_counts(buf, j + 2))
                 counters.frames += 1
                 if not self._in_sync:
                     counters.resyncs += 1
