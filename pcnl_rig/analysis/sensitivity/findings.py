@@ -1,0 +1,84 @@
+"""Check a study's results against the findings it is expected to reproduce, one computed verdict per finding."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+
+from pcnl_rig.analysis.sensitivity.spec import Finding, StudySpec
+
+Verdict = Literal["agrees", "disagrees", "inconclusive"]
+
+_MEASURE_SYMBOL = {"pearson": "r", "spearman": "ρ", "kendall": "τ", "src": "SRC", "rsrc": "RSRC",
+                   "pcc": "PCC", "prcc": "PRCC"}
+
+
+@dataclass(frozen=True)
+class FindingCheck:
+    """The verdict on one finding, with the numbers it rests on in words."""
+
+    finding: Finding
+    verdict: Verdict
+    evidence: str
+
+
+def _value(measures: pd.DataFrame, output: str, parameter: str, measure: str) -> float:
+    sel = measures[(measures["output"] == output) & (measures["parameter"] == parameter)
+                   & (measures["measure"] == measure)]
+    return float(sel["value"].iloc[0]) if len(sel) else float("nan")
+
+
+def _outputs_of(f: Finding, spec: StudySpec) -> tuple[str, ...]:
+    return f.outputs or spec.outputs
+
+
+def check_finding(f: Finding, spec: StudySpec, measures: pd.DataFrame, outputs: pd.DataFrame) -> FindingCheck:
+    """The computed verdict on one finding."""
+    outs = _outputs_of(f, spec)
+    if f.kind == "output_range":
+        assert f.low is not None and f.high is not None
+        parts: list[str] = []
+        in_range: list[bool] = []
+        for o in outs:
+            y = outputs[o].to_numpy(dtype=float)
+            y = y[np.isfinite(y)]
+            if y.size == 0:
+                return FindingCheck(f, "inconclusive", f"{o}: no finite values")
+            q05, q50, q95 = np.quantile(y, [0.05, 0.5, 0.95])
+            parts.append(f"{o}: median {q50:.3g}, 5–95 % [{q05:.3g}, {q95:.3g}]")
+            in_range.append(bool(f.low <= q05 and q95 <= f.high))
+        expected = f"expected within [{f.low:g}, {f.high:g}]"
+        return FindingCheck(f, "agrees" if all(in_range) else "disagrees", "; ".join(parts) + f" ({expected})")
+    measure = "pearson" if f.kind == "linear" else f.measure
+    sym = _MEASURE_SYMBOL[measure]
+    values = {o: _value(measures, o, f.parameter, measure) for o in outs}
+    shown = "; ".join(f"{o}: {sym} = {v:+.2f}" for o, v in values.items())
+    if any(np.isnan(v) for v in values.values()):
+        return FindingCheck(f, "inconclusive", shown + " (undefined: output or parameter constant)")
+    if f.kind == "negligible":
+        ok = all(abs(v) < f.threshold for v in values.values())
+        return FindingCheck(f, "agrees" if ok else "disagrees", f"{shown} (negligible means |{sym}| < {f.threshold})")
+    if f.kind in ("sign", "linear"):
+        ok = all(np.sign(v) == f.sign and abs(v) >= f.threshold for v in values.values())
+        word = "positive" if f.sign > 0 else "negative"
+        return FindingCheck(f, "agrees" if ok else "disagrees", f"{shown} (expected {word}, |{sym}| ≥ {f.threshold})")
+    # dominant: the parameter has the largest |measure| of all varied parameters, for every listed output
+    notes: list[str] = []
+    ok_all = True
+    for o in outs:
+        sub = measures[(measures["output"] == o) & (measures["measure"] == f.measure)].dropna(subset=["value"])
+        if sub.empty:
+            return FindingCheck(f, "inconclusive", f"{o}: all measures undefined")
+        pos = int(sub["value"].abs().to_numpy().argmax())
+        top_par, top_val = str(sub["parameter"].iloc[pos]), float(sub["value"].iloc[pos])
+        ok_all = ok_all and top_par == f.parameter
+        notes.append(f"{o}: largest |{sym}| is {top_par} ({top_val:+.2f})")
+    return FindingCheck(f, "agrees" if ok_all else "disagrees", "; ".join(notes))
+
+
+def check_findings(spec: StudySpec, measures: pd.DataFrame, outputs: pd.DataFrame) -> list[FindingCheck]:
+    """Verdicts on every finding of the study, in file order."""
+    return [check_finding(f, spec, measures, outputs) for f in spec.findings]
