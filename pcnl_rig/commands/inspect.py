@@ -1,16 +1,75 @@
-"""`pcnl-rig inspect`: summarise a recorded run (topics, counts, rates, status, gaps)."""
+"""`pcnl-rig inspect`: summarise a recorded run (topics, counts, rates, duration, status, gaps)."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
 
-from pcnl_rig.commands import not_built
+if TYPE_CHECKING:
+    from pcnl_rig.recording.summary import RunSummary
+
+#: Gaps listed per topic in the table (all of them are in --json).
+_MAX_GAPS_SHOWN = 5
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "inspect",
         help="summarise a recorded run (topics, counts, rates, status, gaps)",
-        description="summarise a recorded run (topics, counts, rates, status, gaps).",
+        description="Summarise a recorded run: topics, message counts, rates, duration, run status (success / "
+                    "abort / fail / crashed) and any gaps in a periodic stream.  Crashed files are read by a "
+                    "linear scan.",
     )
-    not_built(p, "pcnl-rig inspect", 6)
+    p.add_argument("run", type=Path, metavar="RUN.mcap", help="the recording")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=run_inspect)
+
+
+def run_inspect(args: argparse.Namespace) -> int:
+    from pcnl_rig.recording.summary import summarize
+
+    summary = summarize(args.run)
+    if args.json:
+        sys.stdout.write(json.dumps(summary.as_dict(), indent=2, default=str) + "\n")
+    else:
+        _print_summary(summary)
+    return 0
+
+
+def _print_summary(s: RunSummary) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    # A pipe gets a wide table rather than rich's 80-column default, so topic names are not cut.
+    console = Console(width=None if sys.stdout.isatty() else 160)
+    start = s.run_start
+    colour = {"success": "green", "abort": "yellow", "fail": "red", "crashed": "bold red"}.get(s.status, "white")
+    console.print(f"[bold]{s.path}[/]  ({s.file_size / 1e6:.2f} MB)")
+    console.print(f"status: [{colour}]{s.status}[/]" + (f" — {s.run_stop.get('reason', '')}" if s.run_stop else ""))
+    for key in ("run_id", "operator", "protocol", "protocol_name", "protocol_hash", "rig", "gel_batch"):
+        if key in start:
+            console.print(f"{key}: {start[key]}", highlight=False)
+    console.print(f"duration: {s.duration_s:.3f} s")
+    if s.crashed:
+        console.print(f"[bold red]crashed:[/] {s.recovery_note}", highlight=False)
+    if s.run_stop and s.run_stop.get("dropped_total"):
+        console.print(f"[yellow]dropped by the recorder:[/] {s.run_stop.get('dropped')}")
+    table = Table(show_header=True, header_style="bold")
+    for col in ("topic", "schema", "count", "rate (Hz)", "first (s)", "last (s)", "gaps"):
+        table.add_column(col, justify="right" if col not in ("topic", "schema", "gaps") else "left")
+    for ts in s.topics:
+        count = str(ts.count)
+        if ts.expected_count is not None and ts.expected_count != ts.count:
+            count += f" (run_stop: {ts.expected_count})"
+        gaps = ", ".join(f"{g0:.3f}+{gl:.3f}s" for g0, gl in ts.gaps[:_MAX_GAPS_SHOWN])
+        if len(ts.gaps) > _MAX_GAPS_SHOWN:
+            gaps += f" … ({len(ts.gaps)} in all)"
+        table.add_row(ts.topic, ts.schema, count, f"{ts.rate_hz:.1f}" if ts.rate_hz else "-",
+                      f"{ts.first_s:.3f}" if ts.first_s is not None else "-",
+                      f"{ts.last_s:.3f}" if ts.last_s is not None else "-", gaps or "none")
+    console.print(table)
+    if s.attachments:
+        console.print("attachments: " + ", ".join(s.attachments), highlight=False)
