@@ -22,7 +22,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal, Protocol
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
@@ -35,9 +35,6 @@ from pcnl_rig.recording.metadata import encode_metadata
 from pcnl_rig.recording.schemas import schema_bytes
 from pcnl_rig.records import RobotState, Wrench, WrenchSample
 from pcnl_rig.timebase import HostClock, monotonic_ns, wall_ns
-
-if TYPE_CHECKING:
-    from pcnl_rig.recording.rerun_sink import RerunSink
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +51,22 @@ _IDLE_POLL_S = 0.01
 
 class RecordingError(RigError):
     """The recording could not be opened, written or closed."""
+
+
+class LiveView(Protocol):
+    """What the recorder feeds a live view with (:class:`~pcnl_rig.recording.rerun_sink.RerunSink` is one).
+
+    Called on the writer thread only; an exception disables the view, never the recording.
+    """
+
+    def start(self, *, run_id: str, mono_anchor_ns: int) -> None: ...
+    def add_robot_state(self, state: RobotState) -> None: ...
+    def add_wrench(self, t_mono_ns: int, wrench: Wrench) -> None: ...
+    def add_needle(self, t_mono_ns: int, depth_mm: float, velocity_mm_s: float, axial_force_n: float) -> None: ...
+    def add_prediction(self, t_mono_ns: int, fields: dict[str, float]) -> None: ...
+    def add_event(self, t_mono_ns: int, kind: str, name: str) -> None: ...
+    def flush(self) -> None: ...
+    def close(self) -> None: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,7 +110,7 @@ class Recorder:
 
     def __init__(self, path: str | Path, *, run_start: Mapping[str, object],
                  attachments: Mapping[str, tuple[bytes, str]] | None = None, queue_size: int = 200_000,
-                 flush_interval_s: float = 1.0, view: RerunSink | None = None, chunk_size: int = 1024 * 1024,
+                 flush_interval_s: float = 1.0, view: LiveView | None = None, chunk_size: int = 1024 * 1024,
                  compression: Literal["zstd", "lz4", "none"] = "zstd") -> None:
         if queue_size < 1 or flush_interval_s <= 0:
             raise ValueError("queue_size must be ≥ 1 and flush_interval_s > 0")
@@ -181,7 +194,7 @@ class Recorder:
         self._writer = w
         return f
 
-    def _start_view(self, view: RerunSink) -> None:
+    def _start_view(self, view: LiveView) -> None:
         try:
             view.start(run_id=self.run_id, mono_anchor_ns=self._clock.mono_anchor_ns)
         except Exception as err:  # the live view is optional: never let it stop a recording

@@ -1,0 +1,174 @@
+"""Recorder behaviour: drops are counted and reported, every exit path leaves a run_stop, flushes happen unasked."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from pcnl_rig.recording import Recorder, RecordingError, load_run
+from pcnl_rig.recording import topics as t
+from pcnl_rig.recording.scan import scan
+from pcnl_rig.records import RobotState, Wrench, WrenchSample
+
+
+class BlockingView:
+    """A mock live view whose first add_wrench blocks the writer thread until released."""
+
+    def __init__(self) -> None:
+        self.entered = threading.Event()
+        self.release = threading.Event()
+        self.wrenches = 0
+        self.closed = False
+
+    def start(self, *, run_id: str, mono_anchor_ns: int) -> None:
+        self.run_id = run_id
+
+    def add_wrench(self, t_mono_ns: int, wrench: Wrench) -> None:
+        self.wrenches += 1
+        if self.wrenches == 1:
+            self.entered.set()
+            assert self.release.wait(30)
+
+    def add_robot_state(self, state: RobotState) -> None: ...
+    def add_needle(self, t_mono_ns: int, depth_mm: float, velocity_mm_s: float, axial_force_n: float) -> None: ...
+    def add_prediction(self, t_mono_ns: int, fields: dict[str, float]) -> None: ...
+    def add_event(self, t_mono_ns: int, kind: str, name: str) -> None: ...
+    def flush(self) -> None: ...
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def sample(i: int) -> WrenchSample:
+    return WrenchSample(1_000_000_000 + i * 2_000_000, Wrench(float(i), 0.0, 0.0))
+
+
+def test_a_full_queue_drops_counts_and_reports(tmp_path: Path) -> None:
+    view = BlockingView()
+    path = tmp_path / "drops.mcap"
+    with Recorder(path, run_start={"run_id": "drops"}, queue_size=10, view=view) as rec:
+        rec.record_wrench(sample(0), Wrench())
+        assert view.entered.wait(30)  # the writer is now stuck in the view: nothing leaves the queue
+        for i in range(1, 26):
+            rec.record_wrench(sample(i), Wrench())
+        rec.event("note", "events are never dropped")
+        stats = rec.stats
+        assert stats.dropped == {t.FT300_WRENCH_RAW: 15, t.FT300_WRENCH: 15}
+        assert stats.queue_high_water >= 10 and stats.queue_size == 10
+        view.release.set()
+        rec.stop("success", "done")
+    assert view.closed and view.run_id == "drops"
+    run = load_run(path)
+    assert run[t.FT300_WRENCH_RAW]["force.x"].tolist() == [float(i) for i in range(11)]
+    stop = run.metadata[t.RUN_STOP]
+    assert stop["dropped"] == {t.FT300_WRENCH_RAW: 15, t.FT300_WRENCH: 15} and stop["dropped_total"] == 30
+    assert stop["queue_high_water"] >= 10
+    warnings = run[t.LOG]
+    assert any("30 messages dropped" in m for m in warnings["message"])
+    assert run[t.EVENTS]["name"].tolist() == ["events are never dropped"]
+
+
+@pytest.mark.parametrize(("exc", "status", "reason"), [
+    (ValueError("boom"), "fail", "ValueError: boom"),
+    (KeyboardInterrupt(), "abort", "interrupted (Ctrl-C)"),
+    (None, "fail", "recorder closed without stop()"),
+])
+def test_every_exit_path_leaves_a_run_stop(tmp_path: Path, exc: BaseException | None, status: str,
+                                           reason: str) -> None:
+    path = tmp_path / "exit.mcap"
+    try:
+        with Recorder(path, run_start={}) as rec:
+            rec.record_wrench(sample(0), None)
+            if exc is not None:
+                raise exc
+    except (ValueError, KeyboardInterrupt) as err:
+        assert err is exc
+    run = load_run(path)
+    assert not run.crashed
+    assert run.status == status and run.metadata[t.RUN_STOP]["reason"] == reason
+    assert len(run[t.FT300_WRENCH_RAW]) == 1 and len(run[t.FT300_WRENCH]) == 0
+
+
+def test_stop_is_written_once_and_validated(tmp_path: Path) -> None:
+    with Recorder(tmp_path / "s.mcap", run_start={}) as rec:
+        with pytest.raises(RecordingError, match="not one of"):
+            rec.stop("maybe", "")  # type: ignore[arg-type]
+        with pytest.raises(RecordingError, match="event kind"):
+            rec.event("bogus", "x")
+        rec.stop("abort", "operator pressed stop")
+        rec.stop("success", "too late")
+    run = load_run(tmp_path / "s.mcap")
+    assert run.status == "abort" and run.metadata[t.RUN_STOP]["reason"] == "operator pressed stop"
+
+
+def test_an_existing_recording_is_never_overwritten(tmp_path: Path) -> None:
+    path = tmp_path / "keep.mcap"
+    path.write_bytes(b"precious")
+    with pytest.raises(RecordingError, match="already exists"):
+        Recorder(path, run_start={})
+    assert path.read_bytes() == b"precious"
+
+
+def test_the_writer_flushes_without_being_asked(tmp_path: Path) -> None:
+    path = tmp_path / "flush.mcap"
+    with Recorder(path, run_start={}, flush_interval_s=0.1) as rec:
+        for i in range(10):
+            rec.record_wrench(sample(i), None)
+        deadline = time.monotonic() + 20.0  # bounds a hang; the condition is what we wait for
+        found = 0
+        while time.monotonic() < deadline:
+            res = scan(path)
+            found = sum(len(m) for cid, m in res.messages.items() if res.channels[cid].topic == t.FT300_WRENCH_RAW)
+            if found == 10:
+                break
+            time.sleep(0.02)
+        assert found == 10 and not res.complete
+        rec.stop("success", "")
+
+
+def test_phase_and_sync_fsync(tmp_path: Path) -> None:
+    with Recorder(tmp_path / "p.mcap", run_start={}) as rec:
+        before = rec.stats.fsyncs
+        rec.phase("insert", trial=2, depth_mm=10.0)
+        rec.sync()
+        assert rec.stats.fsyncs >= before + 2  # one at the phase, one for sync
+        res = scan(tmp_path / "p.mcap")
+        assert sum(len(m) for m in res.messages.values()) == 1
+        rec.stop("success", "")
+
+
+def test_log_handler_records_python_logging(tmp_path: Path) -> None:
+    logger = logging.getLogger("pcnl_rig.test_recorder")
+    logger.setLevel(logging.DEBUG)
+    path = tmp_path / "log.mcap"
+    with Recorder(path, run_start={}) as rec:
+        handler = rec.log_handler(logging.INFO)
+        logger.addHandler(handler)
+        try:
+            logger.debug("not recorded")
+            logger.warning("force %.1f N", 12.5)
+            try:
+                raise RuntimeError("sensor gone")
+            except RuntimeError:
+                logger.exception("read failed")
+        finally:
+            logger.removeHandler(handler)
+        rec.stop("success", "")
+    lg = load_run(path)[t.LOG]
+    assert lg["message"].iloc[0] == "force 12.5 N" and lg["level"].tolist() == [3, 4]
+    assert "RuntimeError: sensor gone" in lg["message"].iloc[1]
+    assert set(lg["name"]) == {"pcnl_rig.test_recorder"} and (lg["line"] > 0).all()
+
+
+def test_calls_after_close_are_counted_not_raised(tmp_path: Path) -> None:
+    rec = Recorder(tmp_path / "late.mcap", run_start={})
+    rec.stop("success", "")
+    rec.close()
+    rec.record_wrench(sample(1), None)
+    rec.log("info", "late")
+    assert rec.stats.dropped == {t.FT300_WRENCH_RAW: 1, t.FT300_WRENCH: 1, t.LOG: 1}
+    rec.close()  # idempotent
