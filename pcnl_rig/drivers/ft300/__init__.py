@@ -1,1 +1,48 @@
-"""pcnl_rig.drivers.ft300."""
+"""The Robotiq FT300 force-torque sensor: pure codecs, a serial and a URCap transport, and one facade.
+
+Use (the experiment runner)::
+
+    from pcnl_rig.drivers.ft300 import FT300
+
+    with FT300.from_config(rig.ft300) as ft:          # or FT300.serial("/dev/ttyUSB0") / FT300.urcap("10.0.0.2")
+        ft.identity                                   # FT300Identity(firmware="FTS-3.0.4", serial_number=…, year=…)
+        q = ft.queue()                                # every WrenchSample from now on (or ft.subscribe(callback))
+        ft.on_stall(lambda ev: ...)                   # StallEvent(stalled, t_mono_ns, age_s, reason)
+        ft.start_stream()                             # 100 Hz, reader thread, host monotonic ns at receipt
+        offset = ft.zero(100)                         # software zero: mean of 100 raw samples, kept in ft.offset
+        sample = q.get(timeout=1.0)                   # RAW wrench, sensor frame, N and N·m
+        ft.zeroed(sample)                             # raw − offset
+        ft.stalled, ft.last_sample_age_s, ft.counters # stall flag, age, FT300Counters (frames, crc_failures, …)
+        ft.stop_stream()                              # 0xFF jam until the line is silent; Modbus works again
+
+API: :class:`FT300` (``from_config(cfg)``, ``serial(port)``, ``urcap(host)``, ``open()``, ``identity``,
+``start_stream()``, ``subscribe(cb) -> unsubscribe``, ``queue(maxsize)``, ``on_stall(cb)``, ``zero(n, timeout_s)``,
+``offset``, ``zeroed(w)``, ``latest``, ``stalled``, ``last_sample_age_s``, ``counters``, ``stop_stream()``,
+``close()``, ``error``).  Samples are :class:`pcnl_rig.records.WrenchSample` with the raw wrench.
+
+Robustness: opening always jams first (a sensor left streaming is stopped, then must answer the firmware register
+with ``F…``); the stream parser keeps every valid frame through corrupted CRCs and false ``20 4E`` headers; after an
+unplug (the port disappears) the reader thread reopens the configured path every 0.1 s, jams and restarts the stream,
+reporting a stall meanwhile.  ``port = "auto"`` probes the OS's serial ports and names every port tried on failure.
+
+Layers: :mod:`.codec` (Modbus RTU, stream frames, parser — pure), :mod:`.identity`, :mod:`.urcap_codec` (pure),
+:mod:`.serial_link` (pyserial), :mod:`.serial_backend`, :mod:`.urcap_backend`, :mod:`.facade`.
+"""
+
+from pcnl_rig.drivers.ft300.codec import StreamCounters, StreamParser
+from pcnl_rig.drivers.ft300.facade import FT300, FT300Counters, StallEvent
+from pcnl_rig.drivers.ft300.identity import FT300Identity
+from pcnl_rig.drivers.ft300.serial_backend import SerialBackend, find_ft300_port
+from pcnl_rig.drivers.ft300.urcap_backend import UrcapBackend
+
+__all__ = [
+    "FT300",
+    "FT300Counters",
+    "FT300Identity",
+    "SerialBackend",
+    "StallEvent",
+    "StreamCounters",
+    "StreamParser",
+    "UrcapBackend",
+    "find_ft300_port",
+]
