@@ -1,0 +1,346 @@
+"""Fit the Okamura-type structure to one or more measured insertions, with confidence intervals.
+
+One least-squares problem over three phases of every run, solved with :func:`scipy.optimize.least_squares`:
+
+- contact (loading): ``f = a1·x + a2·x²`` with ``x = depth − x0ᵢ``;
+- steady advance: ``f = f_c + (C_p + b_p·v)·L``;
+- retraction: ``f = −(C_n + b_n·|v|)·L``, with ``L = depth − x0ᵢ`` the shaft length in tissue,
+
+sharing one contact depth ``x0ᵢ`` and one force offset per run (nuisance parameters: the offset absorbs the error
+of the zero taken before motion; a threshold-detected contact is late by threshold / stiffness, and the shaft length
+of every phase depends on the contact depth).  Fitting the phases jointly carries the uncertainty of
+``x0ᵢ`` into the friction terms; fitted one after the other, the friction intervals come out too narrow.  Each phase's
+residuals are weighted by its own noise level (a first unweighted pass measures it).
+
+The puncture threshold is the stiffness force at each run's puncture peak, averaged over runs.  Velocity terms are
+fitted only when the runs span more than one speed (with one speed they are not identifiable and are fixed at 0).
+
+Confidence intervals come from the Jacobian, ``cov = s²·(JᵀJ)⁻¹``.  Residuals of measured forces are strongly
+autocorrelated at 1 kHz, which would make those intervals far too narrow, so the covariance is inflated by
+``n / n_eff`` with ``n_eff = n·(1 − ρ)/(1 + ρ)`` from the lag-1 autocorrelation ρ of each phase's residuals (an
+AR(1) approximation, applied as a weight).  For white noise ρ ≈ 0 and nothing changes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize, stats
+
+from pcnl_rig.analysis.okamura import UNITS, OkamuraParams
+from pcnl_rig.analysis.phases import Phase, Segmentation, SegmentOptions, segment
+from pcnl_rig.analysis.trace import NeedleTrace
+from pcnl_rig.errors import RigError
+
+#: Speeds differing by less than this ratio count as one speed (velocity terms not identifiable).
+_SPEED_SPREAD = 1.2
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One fitted quantity with its standard error and 95 % confidence interval."""
+
+    value: float
+    stderr: float
+    ci_low: float
+    ci_high: float
+    fitted: bool = True  # False when fixed (not identifiable from these runs)
+
+    def contains(self, x: float) -> bool:
+        return self.ci_low <= x <= self.ci_high
+
+
+@dataclass(frozen=True)
+class OkamuraFit:
+    """Result of :func:`fit_okamura`: the parameters, their uncertainty and how well the structure fits."""
+
+    params: OkamuraParams
+    estimates: dict[str, Estimate]
+    runs: tuple[str, ...]
+    contact_depths_mm: dict[str, float]
+    residual_rms_n: dict[str, float]  # per stage: contact, advance, retraction
+    n_samples: dict[str, int]
+    notes: tuple[str, ...] = field(default=())
+
+    def table(self) -> list[dict[str, object]]:
+        """Rows ``name, value, stderr, ci_low, ci_high, unit, fitted`` for printing and reports."""
+        return [{"name": k, "value": e.value, "stderr": e.stderr, "ci_low": e.ci_low, "ci_high": e.ci_high,
+                 "unit": UNITS.get(k, ""), "fitted": e.fitted} for k, e in self.estimates.items()]
+
+
+@dataclass(frozen=True)
+class _RunData:
+    trace: NeedleTrace
+    seg: Segmentation
+    force: np.ndarray  # baseline removed
+
+
+def _lag1(residual_blocks: Sequence[np.ndarray]) -> float:
+    """Pooled lag-1 autocorrelation of residuals, each block a contiguous run of samples."""
+    num = den = 0.0
+    for r in residual_blocks:
+        if r.size > 2:
+            r = r - r.mean()
+            num += float(np.dot(r[1:], r[:-1]))
+            den += float(np.dot(r, r))
+    return float(np.clip(num / den, 0.0, 0.999)) if den > 0 else 0.0
+
+
+def _estimate(value: float, se: float, dof: float) -> Estimate:
+    t = float(stats.t.ppf(0.975, dof))
+    return Estimate(value, se, value - t * se, value + t * se)
+
+
+def _fixed(value: float = 0.0) -> Estimate:
+    return Estimate(value, 0.0, value, value, fitted=False)
+
+
+def _contact_window(d: _RunData, lead_mm: float) -> np.ndarray:
+    """Indices of the loading phase plus up to ``lead_mm`` of approach before the detected contact."""
+    seg, tr = d.seg, d.trace
+    stop = seg.first_puncture.index if seg.first_puncture else seg.insertion_end_index
+    start = seg.contact_index
+    lo_depth = tr.depth_mm[seg.contact_index] - lead_mm
+    while start > 0 and tr.depth_mm[start - 1] >= lo_depth and seg.labels[start - 1] == str(Phase.APPROACH):
+        start -= 1
+    return np.arange(start, stop + 1)
+
+
+@dataclass
+class _Block:
+    """The samples of one phase of one run that enter the fit."""
+
+    stage: str  # "contact", "advance" or "retraction"
+    run: int
+    depth: np.ndarray
+    speed: np.ndarray  # |velocity|
+    force: np.ndarray
+    weight: float = 1.0
+
+
+class _Problem:
+    """Parameter vector layout and residuals of the joint fit."""
+
+    def __init__(self, blocks: list[_Block], n_runs: int, multi_speed: bool, has_retraction: bool) -> None:
+        self.blocks = blocks
+        self.n_runs = n_runs
+        names = ["a1_n_per_mm", "a2_n_per_mm2", "cutting_force_n", "friction_n_per_mm"]
+        if multi_speed:
+            names.append("damping_n_s_per_mm2")
+        if has_retraction:
+            names.append("retract_friction_n_per_mm")
+            if multi_speed:
+                names.append("retract_damping_n_s_per_mm2")
+        self.names = names
+        self.idx = {n: i for i, n in enumerate(names)}
+        self.n_shared = len(names)
+
+    def _get(self, p: np.ndarray, name: str) -> float:
+        i = self.idx.get(name)
+        return float(p[i]) if i is not None else 0.0
+
+    def block_residual(self, p: np.ndarray, b: _Block) -> np.ndarray:
+        x = np.maximum(b.depth - p[self.n_shared + b.run], 0.0)
+        g = self._get
+        if b.stage == "contact":
+            model = g(p, "a1_n_per_mm") * x + g(p, "a2_n_per_mm2") * x * x
+        elif b.stage == "advance":
+            model = g(p, "cutting_force_n") + (g(p, "friction_n_per_mm") + g(p, "damping_n_s_per_mm2") * b.speed) * x
+        else:
+            model = -(g(p, "retract_friction_n_per_mm") + g(p, "retract_damping_n_s_per_mm2") * b.speed) * x
+        offset = p[self.n_shared + self.n_runs + b.run]
+        return b.weight * (model + offset - b.force)
+
+    def residual(self, p: np.ndarray) -> np.ndarray:
+        return np.concatenate([self.block_residual(p, b) for b in self.blocks])
+
+
+def _blocks(data: list[_RunData], lead_mm: float) -> list[_Block]:
+    out: list[_Block] = []
+    for i, d in enumerate(data):
+        tr = d.trace
+        w = _contact_window(d, lead_mm)
+        out.append(_Block("contact", i, tr.depth_mm[w], np.abs(tr.velocity_mm_s[w]), d.force[w]))
+        if d.seg.first_puncture is None:
+            continue
+        m = d.seg.mask(Phase.ADVANCE)
+        if m.sum() > 10:
+            out.append(_Block("advance", i, tr.depth_mm[m], np.abs(tr.velocity_mm_s[m]), d.force[m]))
+        m = d.seg.mask(Phase.RETRACTION) & (tr.depth_mm > d.seg.contact_depth_mm - lead_mm)
+        if m.sum() > 10:
+            out.append(_Block("retraction", i, tr.depth_mm[m], np.abs(tr.velocity_mm_s[m]), d.force[m]))
+    return out
+
+
+def _initial(problem: _Problem, data: list[_RunData]) -> np.ndarray:
+    """A start near the optimum from linear fits with the detected contact depths."""
+    p = np.zeros(problem.n_shared + 2 * problem.n_runs)
+    p[problem.n_shared:problem.n_shared + problem.n_runs] = [d.seg.contact_depth_mm for d in data]
+    for stage, cols, names in (("contact", lambda x, v: [x, x * x], ("a1_n_per_mm", "a2_n_per_mm2")),
+                               ("advance", lambda x, v: [np.ones_like(x), x], ("cutting_force_n",
+                                                                              "friction_n_per_mm")),
+                               ("retraction", lambda x, v: [-x], ("retract_friction_n_per_mm",))):
+        bl = [b for b in problem.blocks if b.stage == stage]
+        if not bl or names[0] not in problem.idx:
+            continue
+        xs = [np.maximum(b.depth - p[problem.n_shared + b.run], 0) for b in bl]
+        a = np.concatenate([np.column_stack(cols(x, b.speed)) for x, b in zip(xs, bl, strict=True)])
+        coef = np.linalg.lstsq(a, np.concatenate([b.force for b in bl]), rcond=None)[0]
+        for name, c in zip(names, coef, strict=True):
+            p[problem.idx[name]] = c
+    return p
+
+
+def _solve(problem: _Problem, p0: np.ndarray, bounds: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    try:
+        res = optimize.least_squares(problem.residual, np.clip(p0, bounds[0], bounds[1]), method="trf",
+                                     bounds=bounds, x_scale="jac")
+    except ValueError as err:
+        raise RigError(f"fit: least squares failed ({err})") from err
+    if not res.success:
+        raise RigError(f"fit: least squares did not converge ({res.message})")
+    return np.asarray(res.x)
+
+
+def _reweight(problem: _Problem, p: np.ndarray) -> dict[str, float]:
+    """Weight each phase by 1 / (σ·√inflation) of its residuals; returns the unweighted RMS per phase."""
+    rms: dict[str, float] = {}
+    for stage in ("contact", "advance", "retraction"):
+        bl = [b for b in problem.blocks if b.stage == stage]
+        if not bl:
+            continue
+        res = [problem.block_residual(p, b) / b.weight for b in bl]
+        allr = np.concatenate(res)
+        sigma = float(np.sqrt(np.mean(allr * allr)))
+        rho = _lag1(res)
+        rms[stage] = sigma
+        for b in bl:
+            b.weight = 1.0 / (max(sigma, 1e-12) * np.sqrt((1 + rho) / (1 - rho)))
+    return rms
+
+
+def fit_okamura(traces: Sequence[NeedleTrace], options: SegmentOptions | None = None,
+                segmentations: Sequence[Segmentation] | None = None, lead_mm: float = 10.0) -> OkamuraFit:
+    """Fit the Okamura-type structure jointly to ``traces``.
+
+    :param segmentations: precomputed segmentations (same order); computed with ``options`` when omitted.
+    :param lead_mm: approach travel before the detected contact included in the contact phase.
+    :raises RigError: when no run has a puncture, or there is too little data.
+    """
+    if not traces:
+        raise RigError("fit: no runs given")
+    segs = list(segmentations) if segmentations is not None else [segment(t, options) for t in traces]
+    data = [_RunData(t, s, t.force_n - s.baseline_n) for t, s in zip(traces, segs, strict=True)]
+    notes: list[str] = []
+    punctured = [d for d in data if d.seg.first_puncture is not None]
+    if not punctured:
+        raise RigError("fit: no puncture found in any run, so the puncture threshold and the post-puncture terms "
+                       "cannot be fitted (check the runs reach through the tissue, or lower the puncture drop)")
+    speeds = np.array([d.seg.speed_mm_s for d in punctured])
+    multi_speed = bool(speeds.max() / speeds.min() > _SPEED_SPREAD)
+    if not multi_speed:
+        notes.append(f"all runs at one speed ({speeds.mean():.3g} mm/s): velocity terms b_p, b_n not identifiable, "
+                     "fixed at 0 (the friction terms then include the velocity part at that speed)")
+    blocks = _blocks(data, lead_mm)
+    has_retr = any(b.stage == "retraction" for b in blocks)
+    if not any(b.stage == "advance" for b in blocks):
+        raise RigError("fit: no steady advance after a puncture in any run; cutting and friction cannot be fitted")
+    problem = _Problem(blocks, len(data), multi_speed, has_retr)
+
+    # Each contact depth may move back from the detected one (detection is late by threshold / stiffness) to the start
+    # of its window, never before it, and barely forward: unbounded, a long loading phase lets it wander off the data.
+    k = problem.n_shared
+    detected = np.array([d.seg.contact_depth_mm for d in data])
+    floor = np.array([b.depth[0] for b in blocks if b.stage == "contact"])
+    free = np.full(len(data), np.inf)
+    lo = np.concatenate([np.full(k, -np.inf), floor, -free])
+    hi = np.concatenate([np.full(k, np.inf), detected + 0.05 * lead_mm, free])
+    p = _solve(problem, _initial(problem, data), (lo, hi))
+    _reweight(problem, p)
+    p = _solve(problem, p, (lo, hi))
+    rms = _reweight(problem, p)
+    r = problem.residual(p)
+    jac = _jacobian(problem, p)
+    n, m = r.size, p.size
+    if n <= m:
+        raise RigError(f"fit: {n} samples for {m} parameters; need more data")
+    s2 = float(np.dot(r, r)) / (n - m)
+    try:
+        cov = np.linalg.inv(jac.T @ jac) * s2
+    except np.linalg.LinAlgError as err:
+        raise RigError("fit: parameters are not identifiable from these runs (singular Jacobian)") from err
+    n_eff = float(sum((b.weight * rms_val) ** 2 * b.depth.size for b in problem.blocks
+                      for st, rms_val in rms.items() if st == b.stage))
+    dof = max(1.0, n_eff - m)
+
+    estimates: dict[str, Estimate] = {}
+    for name in ("a1_n_per_mm", "a2_n_per_mm2", "cutting_force_n", "friction_n_per_mm", "damping_n_s_per_mm2",
+                 "retract_friction_n_per_mm", "retract_damping_n_s_per_mm2"):
+        i = problem.idx.get(name)
+        if i is not None:
+            estimates[name] = _estimate(float(p[i]), float(np.sqrt(cov[i, i])), dof)
+        elif name == "retract_friction_n_per_mm":
+            notes.append("no retraction in these runs: retraction friction not fitted (set to the insertion friction)")
+            estimates[name] = _fixed(float(p[problem.idx["friction_n_per_mm"]]))
+        elif name == "retract_damping_n_s_per_mm2":
+            estimates[name] = _fixed(estimates["damping_n_s_per_mm2"].value)
+        else:
+            estimates[name] = _fixed()
+    estimates.update(_puncture(data, problem, p, cov, dof, notes))
+    params = OkamuraParams(**{k_: e.value for k_, e in estimates.items()})
+    if len(data) > len(punctured):
+        notes.append(f"{len(data) - len(punctured)} run(s) without a puncture used for the stiffness phase only")
+    counts: dict[str, int] = {}
+    for b in problem.blocks:
+        counts[b.stage] = counts.get(b.stage, 0) + b.depth.size
+    contact = {d.trace.name: float(p[k + i]) for i, d in enumerate(data)}
+    order = ("a1_n_per_mm", "a2_n_per_mm2", "puncture_force_n", "puncture_depth_mm", "cutting_force_n",
+             "friction_n_per_mm", "damping_n_s_per_mm2", "retract_friction_n_per_mm", "retract_damping_n_s_per_mm2")
+    return OkamuraFit(params=params, estimates={o: estimates[o] for o in order}, runs=tuple(t.name for t in traces),
+                      contact_depths_mm=contact, residual_rms_n=rms, n_samples=counts, notes=tuple(notes))
+
+
+def _jacobian(problem: _Problem, p: np.ndarray) -> np.ndarray:
+    """Forward-difference Jacobian of the weighted residuals (the residuals are piecewise polynomial in p)."""
+    r0 = problem.residual(p)
+    jac = np.empty((r0.size, p.size))
+    for j in range(p.size):
+        h = 1e-6 * max(1.0, abs(p[j]))
+        q = p.copy()
+        q[j] += h
+        jac[:, j] = (problem.residual(q) - r0) / h
+    return jac
+
+
+def _puncture(data: list[_RunData], problem: _Problem, p: np.ndarray, cov: np.ndarray, dof: float,
+              notes: list[str]) -> dict[str, Estimate]:
+    """Puncture threshold = the stiffness force at each run's puncture peak, averaged over runs."""
+    k = problem.n_shared
+    ia1, ia2 = problem.idx["a1_n_per_mm"], problem.idx["a2_n_per_mm2"]
+    a1, a2 = float(p[ia1]), float(p[ia2])
+    fp_vals, fp_var, xp_vals = [], [], []
+    for i, d in enumerate(data):
+        if d.seg.first_puncture is None:
+            continue
+        j = d.seg.first_puncture.index
+        # The threshold was crossed between the last sample on the rising curve and the first after the drop.
+        xp = 0.5 * (d.trace.depth_mm[j] + d.trace.depth_mm[min(j + 1, len(d.trace) - 1)]) - p[k + i]
+        grad = np.zeros(p.size)
+        grad[ia1], grad[ia2], grad[k + i] = xp, xp * xp, -(a1 + 2 * a2 * xp)
+        fp_vals.append(a1 * xp + a2 * xp * xp)
+        fp_var.append(float(grad @ cov @ grad))
+        xp_vals.append(float(xp))
+    n_p = len(fp_vals)
+    fp, xp_mean = float(np.mean(fp_vals)), float(np.mean(xp_vals))
+    if n_p >= 2:
+        se_fp = float(np.sqrt(np.var(fp_vals, ddof=1) / n_p + np.mean(fp_var) / n_p))
+        se_xp = float(np.std(xp_vals, ddof=1) / np.sqrt(n_p))
+        return {"puncture_force_n": _estimate(fp, se_fp, n_p - 1.0),
+                "puncture_depth_mm": _estimate(xp_mean, se_xp, n_p - 1.0)}
+    notes.append("one punctured run: the puncture threshold's interval covers the fit's uncertainty only, "
+                 "not run-to-run variation")
+    nan = float("nan")
+    return {"puncture_force_n": _estimate(fp, float(np.sqrt(fp_var[0])), dof),
+            "puncture_depth_mm": Estimate(xp_mean, nan, nan, nan)}

@@ -1,0 +1,219 @@
+"""Segment an insertion into its phases: approach, contact, puncture, steady advance, dwell, retraction.
+
+The segmentation needs only depth and force, so it works on recorded runs and imported measurements alike:
+
+- motion is classified from the velocity (advancing, stationary, retracting) relative to the advance speed;
+- contact is where the force first leaves the noise band around the pre-motion baseline;
+- punctures are sharp drops: the force falls by at least a threshold within a short depth window after a local peak;
+- the contact (loading) phase ends at the first puncture peak, the puncture phase is the drop that follows, the steady
+  advance runs from the bottom of that drop to the deepest point; dwell is the stationary part at depth and retraction
+  the part moving out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from pcnl_rig.analysis.trace import NeedleTrace
+from pcnl_rig.errors import RigError
+
+
+class Phase(StrEnum):
+    """Phases of one insertion, in the order they happen."""
+
+    APPROACH = "approach"
+    CONTACT = "contact"
+    PUNCTURE = "puncture"
+    ADVANCE = "steady_advance"
+    DWELL = "dwell"
+    RETRACTION = "retraction"
+    WITHDRAWN = "withdrawn"  # at rest after the retraction
+
+
+@dataclass(frozen=True)
+class SegmentOptions:
+    """Thresholds of the segmentation; the defaults suit the FT300 at the rig and 1 kHz lab data alike."""
+
+    #: Smallest force rise above the baseline that counts as contact (N); raised to 6 σ of the baseline noise.
+    contact_threshold_n: float = 0.05
+    #: Smallest drop that counts as a puncture (N); raised to 6 σ of the baseline noise.
+    puncture_drop_n: float = 0.1
+    #: The drop must happen within this much tip travel after the peak (mm); slower declines are relaxation.
+    puncture_window_mm: float = 2.0
+    #: Moving-average window applied to the force before finding contact and punctures (s).
+    smooth_s: float = 0.01
+    #: Motion counts as advancing/retracting above this fraction of the median advance speed.
+    motion_fraction: float = 0.3
+
+
+@dataclass(frozen=True)
+class PunctureEvent:
+    """One puncture: the peak before a drop and the bottom of the drop."""
+
+    index: int
+    t_s: float
+    depth_mm: float
+    force_n: float
+    drop_n: float
+    trough_index: int
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """The phases of one trace: a label per sample plus the landmarks that define them."""
+
+    labels: np.ndarray  # dtype object, one Phase per sample
+    contact_index: int
+    contact_depth_mm: float
+    insertion_end_index: int  # deepest point of the insertion
+    speed_mm_s: float  # median advance speed
+    noise_n: float  # standard deviation of the force before motion
+    baseline_n: float  # median force before motion (zero for a well-zeroed sensor)
+    punctures: tuple[PunctureEvent, ...] = field(default=())
+
+    def mask(self, *phases: Phase) -> np.ndarray:
+        """Boolean mask of the samples in any of ``phases``."""
+        return np.isin(self.labels, [str(p) for p in phases])
+
+    @property
+    def insertion_mask(self) -> np.ndarray:
+        """Samples from contact to the deepest point (contact, puncture and steady advance)."""
+        return self.mask(Phase.CONTACT, Phase.PUNCTURE, Phase.ADVANCE)
+
+    @property
+    def first_puncture(self) -> PunctureEvent | None:
+        return self.punctures[0] if self.punctures else None
+
+
+def moving_average(x: np.ndarray, n: int) -> np.ndarray:
+    """Centred moving average over ``n`` samples (edges use the samples available)."""
+    if n <= 1:
+        return x.astype(float, copy=True)
+    kernel = np.ones(n)
+    num = np.convolve(x, kernel, mode="same")
+    den = np.convolve(np.ones_like(x, dtype=float), kernel, mode="same")
+    return num / den
+
+
+def _rolling_max_trailing(x: np.ndarray, n: int) -> np.ndarray:
+    """Maximum of the last ``n`` samples at each index (inclusive)."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    padded = np.concatenate([np.full(n - 1, -np.inf), x])
+    return sliding_window_view(padded, n).max(axis=1)
+
+
+def find_punctures(force: np.ndarray, depth: np.ndarray, t: np.ndarray, start: int, stop: int, drop_n: float,
+                   window_samples: int) -> list[PunctureEvent]:
+    """Sharp drops of ``force`` between ``start`` and ``stop``: a fall of ``drop_n`` within ``window_samples``."""
+    seg = force[start:stop]
+    if seg.size < 3:
+        return []
+    w = max(2, window_samples)
+    trailing = _rolling_max_trailing(seg, w)
+    candidates = np.flatnonzero(seg <= trailing - drop_n)
+    events: list[PunctureEvent] = []
+    next_allowed = 0
+    for c in (int(i) for i in candidates):
+        if c < next_allowed:
+            continue
+        # The peak must lie after the previous drop, or one drop would be counted again.
+        lo = max(next_allowed, c - w + 1)
+        peak = lo + int(np.argmax(seg[lo:c + 1]))
+        if seg[peak] - seg[c] < drop_n:
+            continue
+        hi = min(seg.size, peak + w + 1)
+        trough = peak + int(np.argmin(seg[peak:hi]))
+        events.append(PunctureEvent(index=start + peak, t_s=float(t[start + peak]), depth_mm=float(depth[start + peak]),
+                                    force_n=float(seg[peak]), drop_n=float(seg[peak] - seg[trough]),
+                                    trough_index=start + trough))
+        next_allowed = max(trough, c) + 1
+    return events
+
+
+def _refine_peak(event: PunctureEvent, trace: NeedleTrace, smooth_n: int) -> PunctureEvent:
+    """Move a peak found on the smoothed force to the sample before the steepest raw fall near it.
+
+    Smoothing pulls the apparent peak of a sharp drop early by up to half the window and lowers it; the raw signal
+    locates the step itself.
+    """
+    if smooth_n <= 1:
+        return event
+    lo = max(0, event.index - smooth_n)
+    hi = min(len(trace) - 1, event.index + smooth_n)
+    if hi - lo < 2:
+        return event
+    step = np.diff(trace.force_n[lo:hi + 1])
+    i = lo + int(np.argmin(step))
+    return PunctureEvent(index=i, t_s=float(trace.t_s[i]), depth_mm=float(trace.depth_mm[i]),
+                         force_n=float(trace.force_n[i]), drop_n=event.drop_n,
+                         trough_index=max(event.trough_index, i + 1))
+
+
+def segment(trace: NeedleTrace, options: SegmentOptions | None = None) -> Segmentation:
+    """Segment ``trace`` into phases.
+
+    :raises RigError: when the trace never advances into the tissue or never touches it.
+    """
+    opt = options or SegmentOptions()
+    n = len(trace)
+    v = trace.velocity_mm_s
+    fast = v[v > 0]
+    if fast.size == 0 or np.percentile(fast, 90) <= 0:
+        raise RigError(f"{trace.name}: the needle never advances (no positive velocity); nothing to segment")
+    vmax = float(np.percentile(fast, 90))
+    advancing = v > opt.motion_fraction * vmax
+    speed = float(np.median(v[advancing])) if advancing.any() else vmax
+    moving = np.abs(v) > opt.motion_fraction * speed
+    advancing = v > opt.motion_fraction * speed
+    retracting = v < -opt.motion_fraction * speed
+
+    first_move = int(np.argmax(advancing))
+    # Deepest point of the first insertion stroke: the maximum depth before the first retraction after it.
+    after = np.flatnonzero(retracting[first_move:])
+    stroke_end = first_move + int(after[0]) if after.size else n
+    end = first_move + int(np.argmax(trace.depth_mm[first_move:stroke_end]))
+
+    smooth_n = max(1, round(opt.smooth_s * trace.sample_rate_hz))
+    f = moving_average(trace.force_n, smooth_n)
+    base_samples = trace.force_n[:first_move] if first_move >= 10 else trace.force_n[: max(10, min(50, n // 50))]
+    baseline = float(np.median(base_samples))
+    noise = float(np.std(base_samples))
+    contact_thr = max(opt.contact_threshold_n, 6.0 * noise)
+    above = np.flatnonzero(f[first_move:end + 1] - baseline > contact_thr)
+    if above.size == 0:
+        raise RigError(f"{trace.name}: the force never rises {contact_thr:.3g} N above its baseline during the "
+                       "insertion: no tissue contact found")
+    contact = first_move + int(above[0])
+
+    dt_mm = speed / trace.sample_rate_hz  # travel per sample while advancing
+    window = round(opt.puncture_window_mm / max(dt_mm, 1e-9))
+    drop = max(opt.puncture_drop_n, 6.0 * noise)
+    found = [_refine_peak(p, trace, smooth_n) for p in
+             find_punctures(f, trace.depth_mm, trace.t_s, contact, end + 1, drop, window)]
+    # The force also falls when the arm decelerates at the end of the stroke; that is not a puncture.
+    punctures = [p for p in found if v[p.trough_index] >= 0.8 * speed]
+
+    labels = np.full(n, str(Phase.DWELL), dtype=object)
+    labels[:contact] = str(Phase.APPROACH)
+    if punctures:
+        p0 = punctures[0]
+        labels[contact:p0.index] = str(Phase.CONTACT)
+        labels[p0.index:p0.trough_index + 1] = str(Phase.PUNCTURE)
+        labels[p0.trough_index + 1:end + 1] = str(Phase.ADVANCE)
+    else:
+        labels[contact:end + 1] = str(Phase.CONTACT)
+    tail = np.arange(n) > end
+    labels[tail & retracting] = str(Phase.RETRACTION)
+    # Once retraction has begun, the short stationary gaps inside it still belong to it; a stop at the end does not.
+    retr_idx = np.flatnonzero(tail & retracting)
+    if retr_idx.size:
+        inside = (np.arange(n) > retr_idx[0]) & (np.arange(n) < retr_idx[-1]) & ~moving
+        labels[inside] = str(Phase.RETRACTION)
+        labels[retr_idx[-1] + 1:] = str(Phase.WITHDRAWN)
+    return Segmentation(labels=labels, contact_index=contact, contact_depth_mm=float(trace.depth_mm[contact]),
+                        insertion_end_index=end, speed_mm_s=speed, noise_n=noise, baseline_n=baseline,
+                        punctures=tuple(punctures))

@@ -1,0 +1,119 @@
+"""One insertion as plain arrays: the common input of segmentation, fitting and comparison.
+
+A :class:`NeedleTrace` is taken from the ``/needle`` topic of a run (an MCAP recording or an imported CSV), so every
+analysis works on both.  Depth is the tip depth along the insertion axis in mm (positive into the tissue), force the
+axial force in N (positive resisting insertion), time in s since the run start.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import pandas as pd
+
+from pcnl_rig.errors import RigError
+
+NEEDLE_TOPIC = "/needle"
+_REQUIRED = ("depth_mm", "axial_force_n")
+
+
+class RunLike(Protocol):
+    """What the analysis needs of a run: its topics as DataFrames (index ``t_s``) and its metadata."""
+
+    topics: dict[str, pd.DataFrame]
+    metadata: dict[str, dict[str, Any]]
+
+
+@dataclass(frozen=True)
+class NeedleTrace:
+    """Time, depth, velocity and axial force of one insertion, as float arrays of equal length."""
+
+    name: str
+    t_s: np.ndarray
+    depth_mm: np.ndarray
+    velocity_mm_s: np.ndarray
+    force_n: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.t_s.size)
+
+    @property
+    def sample_rate_hz(self) -> float:
+        """Median sample rate (the recorded and the imported data are near-uniform)."""
+        dt = np.diff(self.t_s)
+        dt = dt[dt > 0]
+        return float(1.0 / np.median(dt)) if dt.size else float("nan")
+
+    def decimated(self, step: int) -> NeedleTrace:
+        """Every ``step``-th sample (cheap thinning for 1 kHz data; no filtering)."""
+        if step <= 1:
+            return self
+        s = slice(None, None, step)
+        return NeedleTrace(self.name, self.t_s[s], self.depth_mm[s], self.velocity_mm_s[s], self.force_n[s])
+
+
+def velocity_from_depth(t_s: np.ndarray, depth_mm: np.ndarray, window_s: float = 0.05) -> np.ndarray:
+    """Velocity in mm/s by central differences over about ``window_s``.
+
+    Differences over a window rather than adjacent samples because imported displacement is often quantised (the liver
+    data moves in steps of 1/6000 mm), which makes a sample-to-sample derivative mostly noise.
+    """
+    n = t_s.size
+    if n < 2:
+        return np.zeros(n)
+    dt = float(np.median(np.diff(t_s))) if n > 1 else 1.0
+    half = max(1, round(window_s / max(dt, 1e-9) / 2))
+    idx = np.arange(n)
+    lo = np.clip(idx - half, 0, n - 1)
+    hi = np.clip(idx + half, 0, n - 1)
+    span = t_s[hi] - t_s[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v = np.where(span > 0, (depth_mm[hi] - depth_mm[lo]) / span, 0.0)
+    return v
+
+
+def trace_from_frame(frame: pd.DataFrame, name: str) -> NeedleTrace:
+    """Build a trace from a ``/needle`` DataFrame (index ``t_s``; columns depth_mm, axial_force_n, [velocity_mm_s]).
+
+    :raises RigError: when a required column is missing or there are too few samples.
+    """
+    missing = [c for c in _REQUIRED if c not in frame.columns]
+    if missing:
+        raise RigError(f"{name}: the {NEEDLE_TOPIC} data has no column(s) {', '.join(missing)} "
+                       f"(columns present: {', '.join(map(str, frame.columns)) or 'none'})")
+    frame = frame.sort_index()
+    t = np.asarray(frame.index, dtype=float)
+    depth = frame["depth_mm"].to_numpy(dtype=float)
+    force = frame["axial_force_n"].to_numpy(dtype=float)
+    ok = np.isfinite(t) & np.isfinite(depth) & np.isfinite(force)
+    t, depth, force = t[ok], depth[ok], force[ok]
+    if t.size < 10:
+        raise RigError(f"{name}: only {t.size} usable {NEEDLE_TOPIC} samples; an analysis needs at least 10")
+    # Recomputed from depth rather than trusting a recorded velocity column: the same estimator for MCAP and CSV.
+    velocity = velocity_from_depth(t, depth)
+    return NeedleTrace(name, t, depth, velocity, force)
+
+
+def run_name(run: Any) -> str:
+    """A short name for a run: its file stem if it has a path, else ``"run"``."""
+    path = getattr(run, "path", None)
+    if path is None:
+        return "run"
+    name = str(getattr(path, "name", path))
+    for suffix in (".gz", ".csv", ".mcap"):
+        name = name.removesuffix(suffix)
+    return name
+
+
+def trace_from_run(run: RunLike, name: str | None = None) -> NeedleTrace:
+    """The needle trace of a run (its ``/needle`` topic).
+
+    :raises RigError: when the run has no ``/needle`` topic.
+    """
+    label = name or run_name(run)
+    frame = run.topics.get(NEEDLE_TOPIC)
+    if frame is None or frame.empty:
+        raise RigError(f"{label}: the run has no {NEEDLE_TOPIC} samples (topics: {', '.join(run.topics) or 'none'})")
+    return trace_from_frame(frame, label)
