@@ -117,7 +117,7 @@ def _guarded(i: int, start: int, stop: int, fn: Callable[[], dict[str, np.ndarra
 
 
 @contextmanager
-def dask_client(address: str) -> Iterator[Client]:
+def dask_client(address: str, *, timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator[Client]:
     """A Dask client connected to ``address`` (``tcp://host:port``), or to a fresh local cluster for ``"local"``.
 
     :raises RigConnectionError: naming the address if the scheduler cannot be reached.
@@ -130,7 +130,7 @@ def dask_client(address: str) -> Iterator[Client]:
             yield client
         return
     try:
-        client = Client(address, timeout=CONNECT_TIMEOUT_S)
+        client = Client(address, timeout=timeout_s)
     except (OSError, TimeoutError, ValueError) as err:
         raise RigConnectionError(f"cannot reach the Dask scheduler at {address} ({err}); check that "
                                  "'dask scheduler' is running there and the address and port are right") from err

@@ -75,9 +75,12 @@ def partial_correlations(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.n
         coef, *_ = np.linalg.lstsq(others, both, rcond=None)
         res = both - others @ coef
         rx, ry = res[:, 0], res[:, 1]
-        denom = float(np.sqrt((rx @ rx) * (ry @ ry)))
-        if denom == 0.0:
+        # If the other parameters explain y (or x_j) exactly, the residuals are rounding noise and the partial
+        # correlation is 0/0: undefined, so NaN rather than a random number.
+        tiny = 1e-20 * n
+        if rx @ rx <= tiny * float(np.var(x[:, j]) + 1e-300) or ry @ ry <= tiny * float(np.var(y) + 1e-300):
             continue
+        denom = float(np.sqrt((rx @ rx) * (ry @ ry)))
         r[j] = float(np.clip((rx @ ry) / denom, -1.0, 1.0))
         with np.errstate(divide="ignore"):
             t = r[j] * np.sqrt(dof / max(1.0 - r[j] ** 2, 1e-300))

@@ -99,7 +99,8 @@ def field_overrides(params: tuple[Param, ...], base: Any, columns: Mapping[str, 
 
     :raises ConfigError: if a pattern matches no field, or scaling is asked for without model parameters.
     """
-    known = _base_values(base) if base is not None else {}
+    needs_base = any(p.nominal is not None or any("*" in t for t in p.targets) for p in params)
+    known = _base_values(base) if base is not None and needs_base else {}
     overrides: dict[str, np.ndarray] = {}
     for p in params:
         values = np.asarray(columns[param_name(p)], dtype=float)

@@ -188,7 +188,8 @@ class StudySpec(FrozenModel):
     chunk_size: int = Field(default=256, ge=1, le=10_000_000)
     model: ModelSource = ModelSource()
     scenario: ScenarioSpec
-    parameters: tuple[Param, ...] = Field(min_length=1)
+    # No min_length here: pydantic would report it as well whenever one element is bad; checked in _consistent.
+    parameters: tuple[Param, ...]
     outputs: tuple[str, ...] = Field(min_length=1)
     sobol: SobolSpec = SobolSpec()
     findings: tuple[Finding, ...] = ()
@@ -202,6 +203,8 @@ class StudySpec(FrozenModel):
         paths = [t for p in self.parameters for t in p.targets]
         if len(set(paths)) != len(paths):
             raise ValueError("a field path is set by two parameters")
+        if not self.parameters:
+            raise ValueError("list at least one [[parameters]] table")
         if not [p for p in self.parameters if not isinstance(p, FixedParam)]:
             raise ValueError("at least one parameter must vary (uniform, normal or grid)")
         if len(set(self.outputs)) != len(self.outputs):

@@ -1,0 +1,50 @@
+"""Scale-out: the same study on a local Dask cluster (2 worker processes) gives exactly the local results."""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Iterator
+
+import pandas as pd
+import pytest
+from sweep_helpers import synthetic_spec
+
+from pcnl_rig.analysis.sensitivity.execute import dask_client
+from pcnl_rig.analysis.sensitivity.study import run_study
+from pcnl_rig.errors import RigConnectionError
+
+distributed = pytest.importorskip("distributed")
+
+
+@pytest.fixture(scope="module")
+def scheduler_address() -> Iterator[str]:
+    # Worker processes (not threads), so every chunk really is pickled, shipped and run elsewhere.
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None,
+                                  host="127.0.0.1") as cluster:
+        yield cluster.scheduler_address
+
+
+@pytest.mark.timeout(180)
+def test_dask_run_is_identical_to_local_run(scheduler_address: str) -> None:
+    spec = synthetic_spec(samples=40, seed=1234, chunk_size=6, sobol={"enabled": True, "base_samples": 16})
+    local = run_study(spec)
+    progress: list[int] = []
+    with dask_client(scheduler_address) as client:
+        remote = run_study(spec, client=client, on_progress=lambda done, total: progress.append(done))
+        assert len(client.scheduler_info()["workers"]) == 2
+    pd.testing.assert_frame_equal(local.samples, remote.samples)
+    pd.testing.assert_frame_equal(local.outputs, remote.outputs)
+    pd.testing.assert_frame_equal(local.measures, remote.measures)
+    assert local.sobol is not None and remote.sobol is not None
+    pd.testing.assert_frame_equal(local.sobol, remote.sobol)
+    assert progress[-1] == 40 + 16 * 5
+    assert remote.where.startswith("Dask at tcp://127.0.0.1")
+
+
+def test_unreachable_scheduler_names_the_address() -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # nobody listens here once the socket is closed
+    address = f"tcp://127.0.0.1:{port}"
+    with pytest.raises(RigConnectionError, match=address), dask_client(address, timeout_s=2.0):
+        pass
