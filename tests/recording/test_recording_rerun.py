@@ -1,0 +1,60 @@
+"""The rerun view: live from the recorder and from a recorded file, saved headless as .rrd and read back."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from recording_helpers import record_run
+from rerun.chunk import RrdReader
+
+from pcnl_rig.cli import main as cli_main
+from pcnl_rig.recording import rerun_sink as rs
+from pcnl_rig.recording.rerun_sink import RerunSink, ViewError
+
+
+def rows_by_entity(path: Path) -> dict[str, int]:
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(path).stream():
+        if not chunk.is_static:
+            rows[chunk.entity_path.lstrip("/")] = rows.get(chunk.entity_path.lstrip("/"), 0) + chunk.num_rows
+    return rows
+
+
+def test_live_view_through_the_recorder_saves_every_sample(tmp_path: Path) -> None:
+    rrd = tmp_path / "live.rrd"
+    sink = RerunSink(save=rrd, batch_s=0.05)
+    fed = record_run(tmp_path / "live.mcap", seed=5, view=sink)
+    rows = rows_by_entity(rrd)
+    assert rows[rs.E_FORCE] == len(fed.wrenches)
+    assert rows[rs.E_TORQUE] == len(fed.wrenches)
+    assert rows[rs.E_DEPTH] == len(fed.needle) and rows[rs.E_AXIAL] == len(fed.needle)
+    assert rows[rs.E_PREDICTED] == len(fed.predictions)
+    assert rows[rs.E_TCP] == len(fed.states)
+    assert rows[rs.E_EVENTS] == len(fed.events)
+    assert [r.recording_id for r in RrdReader(rrd).recordings()] == ["test-5"]
+
+
+def test_view_command_saves_an_rrd_of_a_recorded_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    fed = record_run(tmp_path / "run.mcap", seed=6)
+    out = tmp_path / "shared" / "run.rrd"
+    assert cli_main(["view", str(tmp_path / "run.mcap"), "--save", str(out)]) == 0
+    assert capsys.readouterr().out.strip() == str(out)
+    rows = rows_by_entity(out)
+    assert rows[rs.E_FORCE] == len(fed.wrenches) and rows[rs.E_TCP] == len(fed.states)
+    assert rows[rs.E_EVENTS] == len(fed.events) and rows[rs.E_LOG] == len(fed.logs)
+
+
+def test_view_without_a_display_saves_beside_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    record_run(tmp_path / "run.mcap", seed=8)
+    assert cli_main(["view", str(tmp_path / "run.mcap")]) == 0
+    captured = capsys.readouterr()
+    assert "no display" in captured.err and (tmp_path / "run.rrd").is_file()
+
+
+def test_a_sink_needs_a_destination() -> None:
+    with pytest.raises(ViewError, match="somewhere to go"):
+        RerunSink()
