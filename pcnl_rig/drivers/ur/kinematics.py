@@ -1,0 +1,135 @@
+"""UR5 kinematics: forward kinematics from joint angles and a warm-started numerical inverse.
+
+Standard Denavit–Hartenberg parameters of the UR5 (CB3 and e-Series UR5 share the nominal values); a real arm's
+calibration differs by fractions of a millimetre, which is why the facade reports the controller's own
+``actual_TCP_pose`` and offers forward kinematics as a cross-check.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from pcnl_rig.errors import RigError
+from pcnl_rig.records import Pose, rotvec_to_matrix
+
+#: UR5 DH parameters (m, rad).
+UR5_D = (0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823)
+UR5_A = (0.0, -0.425, -0.39225, 0.0, 0.0, 0.0)
+UR5_ALPHA = (np.pi / 2, 0.0, 0.0, np.pi / 2, -np.pi / 2, 0.0)
+#: A comfortable "elbow up, tool down" configuration used to seed the inverse.
+UR5_HOME_Q = (0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0)
+
+_CA = np.cos(UR5_ALPHA)
+_SA = np.sin(UR5_ALPHA)
+
+
+def fast_rotvec(r: np.ndarray) -> np.ndarray:
+    """Rotation vector of a rotation matrix, robust near 0 and π, cheap enough for every control cycle."""
+    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    s2 = float(np.sqrt(w @ w))  # 2 sin θ
+    c = (float(r[0, 0] + r[1, 1] + r[2, 2]) - 1.0) / 2.0
+    angle = float(np.arctan2(s2 / 2.0, c))
+    if angle < 1e-6:
+        return w / 2.0
+    if angle < 3.0:
+        return w * (angle / s2)
+    # Near π the antisymmetric part vanishes: take the axis from the symmetric part, the sign from w.
+    b = (r + r.T) / 2.0 - c * np.eye(3)
+    j = int(np.argmax(np.diag(b)))
+    k = b[:, j] / np.sqrt(max(b[j, j] * (1.0 - c), 1e-300))
+    k /= float(np.linalg.norm(k))
+    if float(k @ w) < 0:
+        k = -k
+    return k * angle
+
+
+def pose_to_matrix(pose: Pose | Sequence[float]) -> np.ndarray:
+    """4×4 homogeneous transform of a pose (position + rotation vector)."""
+    p = pose.as_list() if isinstance(pose, Pose) else list(pose)
+    t = np.eye(4)
+    t[:3, :3] = rotvec_to_matrix(np.asarray(p[3:6], dtype=float))
+    t[:3, 3] = p[:3]
+    return t
+
+
+def matrix_to_pose(t: np.ndarray) -> Pose:
+    """Pose of a 4×4 homogeneous transform."""
+    rv = fast_rotvec(t[:3, :3])
+    return Pose(float(t[0, 3]), float(t[1, 3]), float(t[2, 3]), float(rv[0]), float(rv[1]), float(rv[2]))
+
+
+def _frames(q: Sequence[float] | np.ndarray) -> list[np.ndarray]:
+    """Base → joint-i frames (i = 0 … 6), so Jacobian columns come from one pass."""
+    frames = [np.eye(4)]
+    t = np.eye(4)
+    for i in range(6):
+        ct, st = np.cos(q[i]), np.sin(q[i])
+        ca, sa = _CA[i], _SA[i]
+        a = np.array([[ct, -st * ca, st * sa, UR5_A[i] * ct],
+                      [st, ct * ca, -ct * sa, UR5_A[i] * st],
+                      [0.0, sa, ca, UR5_D[i]],
+                      [0.0, 0.0, 0.0, 1.0]])
+        t = t @ a
+        frames.append(t)
+    return frames
+
+
+class UR5Kinematics:
+    """Forward and inverse kinematics of a UR5 carrying a tool.
+
+    :param tcp_offset: flange → TCP pose (x, y, z, rx, ry, rz), as set in the controller's installation.
+    """
+
+    def __init__(self, tcp_offset: Sequence[float] = (0.0,) * 6) -> None:
+        self.tcp_offset = tuple(float(v) for v in tcp_offset)
+        self._tool = pose_to_matrix(self.tcp_offset)
+
+    def forward_matrix(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
+        """4×4 base → TCP transform at joint angles ``q`` (rad)."""
+        return _frames(q)[-1] @ self._tool
+
+    def forward(self, q: Sequence[float] | np.ndarray) -> Pose:
+        """TCP pose at joint angles ``q`` (rad)."""
+        return matrix_to_pose(self.forward_matrix(q))
+
+    def jacobian(self, q: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Geometric Jacobian (6×6, linear rows first) at ``q`` and the TCP transform."""
+        frames = _frames(q)
+        tcp = frames[-1] @ self._tool
+        p_e = tcp[:3, 3]
+        j = np.empty((6, 6))
+        for i in range(6):
+            z = frames[i][:3, 2]
+            j[:3, i] = np.cross(z, p_e - frames[i][:3, 3])
+            j[3:, i] = z
+        return j, tcp
+
+    def inverse(self, pose: Pose, seed: Sequence[float] = UR5_HOME_Q, *, tol: float = 1e-10,
+                max_iter: int = 100) -> tuple[float, ...]:
+        """Joint angles reaching ``pose``, found by damped Newton steps from ``seed``.
+
+        Warm-started from the previous cycle's angles it converges in one or two steps and stays on the same
+        branch (no elbow flips), which is what a controller's joint trajectory does for a straight line.
+
+        :raises RigError: the pose is out of reach from this seed.
+        """
+        target = pose_to_matrix(pose)
+        q = np.array(seed, dtype=float)
+        for _ in range(max_iter):
+            j, tcp = self.jacobian(q)
+            err = np.empty(6)
+            err[:3] = target[:3, 3] - tcp[:3, 3]
+            r_err = target[:3, :3] @ tcp[:3, :3].T
+            err[3:] = fast_rotvec(r_err)
+            if float(err @ err) < tol * tol:
+                return tuple(float(v) for v in q)
+            # Damping keeps steps bounded near singularities.
+            lam = 1e-6
+            step = j.T @ np.linalg.solve(j @ j.T + lam * np.eye(6), err)
+            norm = float(np.linalg.norm(step))
+            if norm > 0.5:
+                step *= 0.5 / norm
+            q = q + step
+        raise RigError(f"inverse kinematics did not converge for pose {pose.as_list()} (out of reach?)")

@@ -1,0 +1,395 @@
+"""RTDE client: negotiate, set up recipes, stream state on a receive thread, send inputs, reconnect.
+
+Every state package is stamped with host monotonic ns at receipt beside the controller's ``timestamp``; a
+:class:`~pcnl_rig.timebase.DeviceClockFit` maps controller time onto host time (offset and drift).  A stream with no
+package for ``stale_cycles`` cycles is reported stale; a dropped connection is re-established and the recipes set up
+again (a socket that reconnects but is not set up again delivers nothing).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import socket
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from types import TracebackType
+
+from pcnl_rig.drivers.ur import rtde_codec as c
+from pcnl_rig.drivers.ur.rtde_variables import UPPER_REGISTER_RANGE
+from pcnl_rig.errors import DeviceFault, ProtocolError, RigConnectionError, RigError, RigTimeoutError
+from pcnl_rig.timebase import DeviceClockFit, monotonic_ns
+
+log = logging.getLogger(__name__)
+controller_log = logging.getLogger("pcnl_rig.ur.controller")
+
+_LEVELS = {c.LEVEL_EXCEPTION: logging.ERROR, c.LEVEL_ERROR: logging.ERROR, c.LEVEL_WARNING: logging.WARNING,
+           c.LEVEL_INFO: logging.INFO}
+
+
+@dataclass(frozen=True, slots=True)
+class RTDEPackage:
+    """One output package: host monotonic ns at receipt, the controller's timestamp (s), and the named values."""
+
+    t_mono_ns: int
+    controller_time_s: float
+    values: dict[str, c.Value]
+
+
+class RTDEClient:
+    """A client of the controller's RTDE interface.
+
+    :param host: controller address.
+    :param port: RTDE port (30004).
+    :param outputs: variable names to receive; ``timestamp`` is added first if missing.
+    :param frequency_hz: output rate (≤ 125 on a CB3, ≤ 500 on an e-Series).
+    :param inputs: input variable names this client will write (one recipe), or none.
+    :param on_package: called on the receive thread with every package (keep it short).
+    :param on_stale: called with True when the stream goes stale and False when data flows again.
+    :param on_text: called with every text message the controller sends.
+    :param timeout_s: connect and per-reply timeout.
+    :param stale_cycles: missing cycles that make the stream stale.
+    :param reconnect: re-establish a dropped connection (recipes set up again).
+    """
+
+    def __init__(self, host: str, port: int = 30004, *, outputs: Sequence[str], frequency_hz: float = 125.0,
+                 inputs: Sequence[str] = (), on_package: Callable[[RTDEPackage], None] | None = None,
+                 on_stale: Callable[[bool], None] | None = None,
+                 on_text: Callable[[c.TextMessage], None] | None = None, timeout_s: float = 5.0,
+                 stale_cycles: int = 10, reconnect: bool = True) -> None:
+        names = list(outputs)
+        if "timestamp" not in names:
+            names.insert(0, "timestamp")
+        self.host = host
+        self.port = port
+        self.output_names = tuple(names)
+        self.input_names = tuple(inputs)
+        self.frequency_hz = frequency_hz
+        self.timeout_s = timeout_s
+        self.stale_cycles = stale_cycles
+        self.reconnect_enabled = reconnect
+        self.on_package = on_package
+        self.on_stale = on_stale
+        self.on_text = on_text
+        self.clock = DeviceClockFit()
+        self.protocol_version = 2
+        self.controller_version: tuple[int, int, int, int] | None = None
+        self.packages = 0
+        self.reconnects = 0
+        self.latest: RTDEPackage | None = None
+        self._sock: socket.socket | None = None
+        self._framer = c.Framer()
+        self._pending: list[tuple[int, bytes]] = []
+        self._out_recipe: c.Recipe | None = None
+        self._in_recipe: c.Recipe | None = None
+        self._send_lock = threading.Lock()
+        self._closing = threading.Event()
+        self._connected = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._stale = True
+        self._last_rx_ns = 0
+        self._last_inputs: tuple[c.Value, ...] | None = None
+        self._ts_index = self.output_names.index("timestamp")
+        self._fresh = threading.Condition()
+
+    @property
+    def address(self) -> str:
+        return f"{self.host}:{self.port}"
+
+    # --- lifecycle ---------------------------------------------------------------------------------------------
+
+    def __enter__(self) -> RTDEClient:
+        self.connect()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def connect(self) -> None:
+        """Connect, negotiate, set up the recipes, start streaming and the receive thread.
+
+        :raises RigConnectionError: the controller cannot be reached.
+        :raises DeviceFault: the controller refused a variable, a register or the start.
+        :raises RigTimeoutError: the controller did not answer in time.
+        """
+        self._closing.clear()
+        self._handshake()
+        self._thread = threading.Thread(target=self._receive_loop, name="rtde-receive", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        """Pause the stream (best effort), close the socket and join the receive thread."""
+        self._closing.set()
+        sock = self._sock
+        if sock is not None:
+            with contextlib.suppress(OSError):
+                sock.sendall(c.encode(c.Pause(), self.protocol_version))
+            with contextlib.suppress(OSError):
+                sock.shutdown(socket.SHUT_RDWR)
+            with contextlib.suppress(OSError):
+                sock.close()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5)
+        self._connected.clear()
+
+    @property
+    def connected(self) -> bool:
+        return self._connected.is_set()
+
+    @property
+    def stale(self) -> bool:
+        """True when no package arrived for ``stale_cycles`` cycles (or the link is down)."""
+        if not self._connected.is_set():
+            return True
+        return self._stale or (monotonic_ns() - self._last_rx_ns) > self._stale_ns
+
+    @property
+    def _stale_ns(self) -> int:
+        return int(self.stale_cycles / self.frequency_hz * 1e9)
+
+    # --- handshake ---------------------------------------------------------------------------------------------
+
+    def _open(self) -> socket.socket:
+        try:
+            sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
+        except OSError as err:
+            raise RigConnectionError(
+                f"cannot reach the UR controller's RTDE interface at {self.address} ({err}); check that the robot "
+                f"is on, the host address in the rig file, and the network cable") from err
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.settimeout(self.timeout_s)
+        return sock
+
+    def _request(self, sock: socket.socket, msg: c.Message, reply_type: int) -> c.Message:
+        sock.sendall(c.encode(msg, self.protocol_version))
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            for msg_type, payload in self._pending:
+                self._pending = self._pending[1:]
+                reply = c.decode_from_controller(msg_type, payload, self.protocol_version)
+                if isinstance(reply, c.TextMessage):
+                    self._text(reply)
+                    continue
+                if msg_type == reply_type:
+                    return reply
+                if msg_type == c.DATA_PACKAGE:
+                    continue  # a package left from before a re-setup
+                raise ProtocolError(f"RTDE at {self.address}: expected a reply of type {chr(reply_type)!r}, "
+                                    f"got {chr(msg_type)!r}")
+            if time.monotonic() > deadline:
+                raise RigTimeoutError(f"RTDE at {self.address}: no reply to {type(msg).__name__} within "
+                                      f"{self.timeout_s} s")
+            try:
+                chunk = sock.recv(65536)
+            except TimeoutError as err:
+                raise RigTimeoutError(f"RTDE at {self.address}: no reply to {type(msg).__name__} within "
+                                      f"{self.timeout_s} s") from err
+            if not chunk:
+                raise RigConnectionError(f"RTDE at {self.address}: the controller closed the connection during "
+                                         f"setup ({type(msg).__name__})")
+            self._pending = self._pending + self._framer.feed(chunk)
+
+    def _handshake(self) -> None:
+        sock = self._open()
+        self._framer = c.Framer()
+        self._pending = []
+        try:
+            self._setup(sock)
+        except OSError as err:
+            with contextlib.suppress(OSError):
+                sock.close()
+            raise RigConnectionError(f"RTDE at {self.address}: connection failed during setup ({err})") from err
+        except RigError:
+            with contextlib.suppress(OSError):
+                sock.close()
+            raise
+        sock.settimeout(max(0.05, 2 * self._stale_ns / 1e9))
+        self._sock = sock
+        self._last_rx_ns = monotonic_ns()
+        self._stale = False
+        self._connected.set()
+
+    def _setup(self, sock: socket.socket) -> None:
+        self.protocol_version = 2
+        reply = self._request(sock, c.RequestProtocolVersion(2), c.REQUEST_PROTOCOL_VERSION)
+        if not (isinstance(reply, c.ProtocolVersionReply) and reply.accepted):
+            # Old controllers (before 3.5) speak only protocol 1.
+            self.protocol_version = 1
+            reply = self._request(sock, c.RequestProtocolVersion(1), c.REQUEST_PROTOCOL_VERSION)
+            if not (isinstance(reply, c.ProtocolVersionReply) and reply.accepted):
+                raise DeviceFault(f"RTDE at {self.address}: the controller accepts neither protocol 2 nor 1")
+        ver = self._request(sock, c.GetURControlVersion(), c.GET_URCONTROL_VERSION)
+        assert isinstance(ver, c.URControlVersion)
+        self.controller_version = (ver.major, ver.minor, ver.bugfix, ver.build)
+        max_hz = 500.0 if ver.major >= 5 else 125.0
+        if self.frequency_hz > max_hz:
+            raise DeviceFault(f"RTDE at {self.address}: {self.frequency_hz} Hz requested but controller "
+                              f"{ver.major}.{ver.minor} streams at most {max_hz:g} Hz (CB3: 125, e-Series: 500); "
+                              f"lower robot.rtde_frequency_hz")
+        freq = self.frequency_hz if self.protocol_version == 2 else None
+        out = self._request(sock, c.SetupOutputs(self.output_names, freq), c.CONTROL_PACKAGE_SETUP_OUTPUTS)
+        assert isinstance(out, c.SetupReply)
+        self._out_recipe = self._recipe(self.output_names, out, "output")
+        if self.input_names:
+            inp = self._request(sock, c.SetupInputs(self.input_names), c.CONTROL_PACKAGE_SETUP_INPUTS)
+            assert isinstance(inp, c.SetupReply)
+            self._in_recipe = self._recipe(self.input_names, inp, "input")
+        started = self._request(sock, c.Start(), c.CONTROL_PACKAGE_START)
+        if not (isinstance(started, c.ControlReply) and started.accepted):
+            raise DeviceFault(f"RTDE at {self.address}: the controller refused to start streaming")
+
+    def _recipe(self, names: tuple[str, ...], reply: c.SetupReply, kind: str) -> c.Recipe:
+        if len(reply.types) != len(names):
+            raise ProtocolError(f"RTDE at {self.address}: {kind} setup of {len(names)} names answered with "
+                                f"{len(reply.types)} types")
+        missing = [n for n, t in zip(names, reply.types, strict=True) if t == c.NOT_FOUND]
+        if missing:
+            raise DeviceFault(f"RTDE at {self.address}: the controller (version "
+                              f"{'.'.join(map(str, self.controller_version or ()))}) does not know the {kind} "
+                              f"variable(s) {', '.join(missing)}; check the spelling against UR's RTDE guide for "
+                              f"this software version")
+        in_use = [n for n, t in zip(names, reply.types, strict=True) if t == c.IN_USE]
+        if in_use:
+            low = [n for n in in_use if (i := _register_index(n)) is not None and i not in UPPER_REGISTER_RANGE]
+            hint = (" Registers 0–23 belong to EtherNet/IP, PROFINET or MODBUS when one is enabled: use the upper "
+                    "range (robot.register_base = 24 or higher), or disable the fieldbus adapter."
+                    if low else " Another RTDE client holds them: close it, or choose another robot.register_base.")
+            raise DeviceFault(f"RTDE at {self.address}: input register(s) {', '.join(in_use)} are in use by "
+                              f"another client.{hint}")
+        rid = reply.recipe_id
+        if (self.protocol_version == 2 or kind == "input") and not rid:
+            raise DeviceFault(f"RTDE at {self.address}: the controller refused the {kind} recipe")
+        return c.Recipe(names, reply.types, rid)
+
+    # --- inputs ------------------------------------------------------------------------------------------------
+
+    def send_inputs(self, values: Sequence[c.Value]) -> None:
+        """Write one input package (values in the order of ``inputs``).  Safe from any thread.
+
+        :raises RigConnectionError: the link is down.
+        """
+        recipe = self._in_recipe
+        if recipe is None:
+            raise RigError("this RTDE client was set up without inputs")
+        data = c.encode(c.DataPackage(recipe.recipe_id, recipe.pack(values)), self.protocol_version)
+        self._last_inputs = tuple(values)
+        with self._send_lock:
+            sock = self._sock
+            if sock is None or not self._connected.is_set():
+                raise RigConnectionError(f"RTDE at {self.address}: not connected (reconnecting)")
+            try:
+                sock.sendall(data)
+            except OSError as err:
+                raise RigConnectionError(f"RTDE at {self.address}: sending inputs failed ({err})") from err
+
+    # --- receiving ---------------------------------------------------------------------------------------------
+
+    def wait_for_package(self, after_ns: int, timeout_s: float) -> RTDEPackage:
+        """Block until a package received after host time ``after_ns`` arrives.
+
+        :raises RigTimeoutError: none within ``timeout_s``.
+        """
+        deadline = time.monotonic() + timeout_s
+        with self._fresh:
+            while self.latest is None or self.latest.t_mono_ns <= after_ns:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise RigTimeoutError(f"RTDE at {self.address}: no fresh state package within {timeout_s} s")
+                self._fresh.wait(left)
+            return self.latest
+
+    def _text(self, msg: c.TextMessage) -> None:
+        controller_log.log(_LEVELS.get(msg.level, logging.INFO), "%s: %s", msg.source or "controller", msg.message)
+        if self.on_text is not None:
+            self.on_text(msg)
+
+    def _set_stale(self, stale: bool) -> None:
+        if stale == self._stale:
+            return
+        self._stale = stale
+        if stale:
+            log.warning("RTDE at %s: stream stale (no package for %d cycles)", self.address, self.stale_cycles)
+        if self.on_stale is not None:
+            self.on_stale(stale)
+
+    def _receive_loop(self) -> None:
+        while not self._closing.is_set():
+            try:
+                self._receive_until_dropped()
+            except (RigError, OSError) as err:
+                if self._closing.is_set():
+                    return
+                log.warning("RTDE at %s: link lost (%s)", self.address, err)
+            self._connected.clear()
+            self._set_stale(True)
+            if self._closing.is_set() or not self.reconnect_enabled:
+                return
+            self._reconnect()
+
+    def _receive_until_dropped(self) -> None:
+        sock = self._sock
+        assert sock is not None and self._out_recipe is not None
+        for msg_type, payload in self._pending:
+            self._dispatch(msg_type, payload, monotonic_ns())
+        self._pending = []
+        while not self._closing.is_set():
+            try:
+                chunk = sock.recv(65536)
+            except TimeoutError:
+                self._set_stale(True)
+                continue
+            t_rx = monotonic_ns()
+            if not chunk:
+                raise RigConnectionError("the controller closed the connection")
+            for msg_type, payload in self._framer.feed(chunk):
+                self._dispatch(msg_type, payload, t_rx)
+
+    def _dispatch(self, msg_type: int, payload: bytes, t_rx: int) -> None:
+        recipe = self._out_recipe
+        assert recipe is not None
+        if msg_type == c.DATA_PACKAGE:
+            data = payload if self.protocol_version == 1 else payload[1:]
+            values = recipe.unpack(data)
+            ts = float(values[self._ts_index])  # type: ignore[arg-type]
+            self.clock.add(ts, t_rx)
+            pkg = RTDEPackage(t_rx, ts, dict(zip(recipe.names, values, strict=True)))
+            self._last_rx_ns = t_rx
+            self.packages += 1
+            with self._fresh:
+                self.latest = pkg
+                self._fresh.notify_all()
+            if self._stale:
+                self._set_stale(False)
+            if self.on_package is not None:
+                self.on_package(pkg)
+        elif msg_type == c.TEXT_MESSAGE:
+            msg = c.decode_from_controller(msg_type, payload, self.protocol_version)
+            assert isinstance(msg, c.TextMessage)
+            self._text(msg)
+        # Start/pause replies while streaming need no action.
+
+    def _reconnect(self) -> None:
+        delay = 0.05
+        while not self._closing.is_set():
+            try:
+                self._handshake()
+            except RigError as err:
+                log.info("RTDE at %s: reconnect failed (%s); retrying in %.2f s", self.address, err, delay)
+                if self._closing.wait(delay):
+                    return
+                delay = min(1.0, delay * 2)
+                continue
+            self.reconnects += 1
+            self.clock.reset()  # the controller may have restarted: its uptime no longer maps the same way
+            log.warning("RTDE at %s: reconnected (recipes set up again)", self.address)
+            return
+
+
+def _register_index(name: str) -> int | None:
+    for prefix in ("input_int_register_", "input_double_register_", "input_bit_register_"):
+        if name.startswith(prefix):
+            return int(name[len(prefix):])
+    return None

@@ -1,0 +1,289 @@
+"""The simulated arm and controller state: modes, motion, registers, the running program, watchdog, safety.
+
+No sockets here: the servers and the control loop (``controller.py``) call into one :class:`SimArm`, always holding
+its lock, so every cycle sees one consistent state.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from typing import Protocol
+
+import numpy as np
+
+from pcnl_rig.drivers.ur.kinematics import UR5_HOME_Q, UR5Kinematics, fast_rotvec, pose_to_matrix
+from pcnl_rig.drivers.ur.modes import (
+    ROBOT_POWER_ON,
+    ROBOT_PROGRAM_RUNNING,
+    SAFETY_ESTOPPED,
+    SAFETY_NORMAL,
+    SAFETY_PROTECTIVE_STOPPED,
+    SAFETY_ROBOT_ESTOP,
+    SAFETY_STOPPED_DUE_TO_SAFETY,
+    RobotMode,
+    RuntimeState,
+    SafetyMode,
+)
+from pcnl_rig.drivers.ur.rtde_codec import LEVEL_ERROR, LEVEL_INFO, LEVEL_WARNING, TextMessage
+from pcnl_rig.records import Pose
+from pcnl_rig.sim_doubles.ur.motion import JointMove, LinearMove, Segment, VelocityRamp
+from pcnl_rig.sim_doubles.ur.world import FreeSpace, MotionWorld
+
+#: A protective stop can be unlocked only this long after it happened (as the real controller insists).
+UNLOCK_DELAY_S = 5.0
+
+
+class Program(Protocol):
+    """A program the controller runs: stepped once per control cycle."""
+
+    name: str
+
+    def step(self, arm: SimArm, t: float) -> bool:
+        """Advance one cycle; return False when the program has ended by itself."""
+
+
+class SimArm:
+    """State of the simulated UR5 and its controller.
+
+    :param world: told the TCP pose every cycle; asked the contact force.
+    :param initial_pose: TCP pose at start (reached by inverse kinematics from the home configuration).
+    :param tcp_offset: flange → TCP, as in the controller installation.
+    :param protective_stop_force_n: contact force that triggers a protective stop.
+    :param powered: start powered with brakes released (RUNNING) rather than POWER_OFF.
+    """
+
+    def __init__(self, world: MotionWorld | None, initial_pose: Pose, tcp_offset: tuple[float, ...],
+                 protective_stop_force_n: float = 150.0, powered: bool = True) -> None:
+        self.lock = threading.RLock()
+        self.world: MotionWorld = world if world is not None else FreeSpace()
+        self.kin = UR5Kinematics(tcp_offset)
+        self.q = self.kin.inverse(initial_pose, UR5_HOME_Q)
+        self.qd: tuple[float, ...] = (0.0,) * 6
+        tcp = self.kin.forward_matrix(self.q)
+        self.pos = tcp[:3, 3].copy()
+        self.rot = tcp[:3, :3].copy()
+        self.speed = np.zeros(6)
+        self.segment: Segment | None = None
+        self.seg_t0 = 0.0
+        self.t = 0.0
+        self.protective_stop_force_n = protective_stop_force_n
+        self.program_stop_decel = 2.0
+        self.safety_stop_decel = 5.0
+        self.robot_mode = RobotMode.RUNNING if powered else RobotMode.POWER_OFF
+        self.safety_mode = SafetyMode.NORMAL
+        self.program: Program | None = None
+        self.paused = False
+        self.loaded_urp: str | None = None
+        self.input_ints = [0] * 48
+        self.input_doubles = [0.0] * 48
+        self.input_bits = [False] * 128
+        self.output_ints = [0] * 48
+        self.output_doubles = [0.0] * 48
+        self.input_updated: dict[str, float] = {}
+        self.watchdog: tuple[str, float, str] | None = None
+        self.protective_stop_t: float | None = None
+        self.popup_open = False
+        self.messages: deque[TextMessage] = deque(maxlen=100)
+        self._pending_modes: list[tuple[float, RobotMode]] = []
+        self.force_n = 0.0
+
+    # --- what the outputs report -------------------------------------------------------------------------------
+
+    @property
+    def runtime_state(self) -> RuntimeState:
+        if self.program is None:
+            return RuntimeState.STOPPED
+        return RuntimeState.PAUSED if self.paused else RuntimeState.PLAYING
+
+    @property
+    def robot_status_bits(self) -> int:
+        bits = ROBOT_POWER_ON if self.robot_mode >= RobotMode.POWER_ON else 0
+        if self.program is not None and not self.paused:
+            bits |= ROBOT_PROGRAM_RUNNING
+        return bits
+
+    @property
+    def safety_status_bits(self) -> int:
+        if self.safety_mode == SafetyMode.NORMAL:
+            return SAFETY_NORMAL
+        if self.safety_mode == SafetyMode.PROTECTIVE_STOP:
+            return SAFETY_PROTECTIVE_STOPPED | SAFETY_STOPPED_DUE_TO_SAFETY
+        if self.safety_mode == SafetyMode.ROBOT_EMERGENCY_STOP:
+            return SAFETY_ROBOT_ESTOP | SAFETY_ESTOPPED | SAFETY_STOPPED_DUE_TO_SAFETY
+        return SAFETY_STOPPED_DUE_TO_SAFETY
+
+    @property
+    def pose(self) -> Pose:
+        rv = fast_rotvec(self.rot)
+        return Pose(float(self.pos[0]), float(self.pos[1]), float(self.pos[2]),
+                    float(rv[0]), float(rv[1]), float(rv[2]))
+
+    @property
+    def moving(self) -> bool:
+        return self.segment is not None
+
+    @property
+    def can_move(self) -> bool:
+        return self.robot_mode == RobotMode.RUNNING and self.safety_mode == SafetyMode.NORMAL
+
+    def say(self, text: str, level: int = LEVEL_INFO, source: str = "Controller") -> None:
+        """Queue a text message for RTDE clients (sent after their START, never during setup)."""
+        self.messages.append(TextMessage(text, source, level))
+
+    # --- motion commands (from programs) -----------------------------------------------------------------------
+
+    def movel(self, target: Pose, a: float, v: float) -> None:
+        t1 = pose_to_matrix(target)
+        self._start(LinearMove(self.pos.copy(), self.rot.copy(), t1[:3, 3].copy(), t1[:3, :3].copy(), a, v,
+                               self.speed.copy()))
+
+    def movej(self, q: tuple[float, ...], a: float, v: float) -> None:
+        self._start(JointMove(self.kin, self.q, q, a, v))
+
+    def speedl(self, xd: tuple[float, ...], a: float, t: float) -> None:
+        self._start(VelocityRamp(self.pos.copy(), self.rot.copy(), self.speed.copy(), np.asarray(xd, float), a, t))
+
+    def stopl(self, a: float) -> None:
+        if self.segment is None and not np.any(self.speed):
+            return
+        self._start(VelocityRamp(self.pos.copy(), self.rot.copy(), self.speed.copy(), np.zeros(6), a))
+
+    def _start(self, seg: Segment) -> None:
+        self.segment = seg
+        self.seg_t0 = self.t
+
+    # --- program control ---------------------------------------------------------------------------------------
+
+    def run_program(self, program: Program) -> bool:
+        """Start ``program`` (a new program replaces the running one, as on the robot)."""
+        if not self.can_move:
+            self.say(f"Program {program.name} not started: robot is {self.robot_mode.name}, "
+                     f"safety {self.safety_mode.name}", LEVEL_ERROR)
+            return False
+        if self.program is not None:
+            self.stop_program("replaced by a new program")
+        self.program = program
+        self.paused = False
+        return True
+
+    def stop_program(self, why: str, decel: float | None = None) -> None:
+        """Stop the running program: the watchdog goes with it and the arm decelerates."""
+        if self.program is not None:
+            self.say(f"Program {self.program.name} stopped: {why}", LEVEL_INFO)
+        self.program = None
+        self.paused = False
+        self.watchdog = None
+        if self.moving or np.any(self.speed):
+            self.stopl(decel if decel is not None else self.program_stop_decel)
+
+    def protective_stop(self, why: str) -> None:
+        if self.safety_mode == SafetyMode.PROTECTIVE_STOP:
+            return
+        self.say(f"Protective stop: {why}", LEVEL_ERROR, "Safety")
+        self.stop_program("protective stop", self.safety_stop_decel)
+        self.safety_mode = SafetyMode.PROTECTIVE_STOP
+        self.protective_stop_t = self.t
+        self.popup_open = True
+
+    def emergency_stop(self) -> None:
+        self.say("Robot emergency stop pressed", LEVEL_ERROR, "Safety")
+        self.stop_program("emergency stop", self.safety_stop_decel)
+        self.safety_mode = SafetyMode.ROBOT_EMERGENCY_STOP
+        self.popup_open = True
+
+    def release_emergency_stop(self) -> None:
+        """The e-stop button is twisted out: the arm stays powered off until powered on again."""
+        if self.safety_mode == SafetyMode.ROBOT_EMERGENCY_STOP:
+            self.safety_mode = SafetyMode.NORMAL
+            self.robot_mode = RobotMode.POWER_OFF
+
+    def unlock_protective_stop(self) -> bool:
+        """True when released; False when refused (less than 5 s after the stop)."""
+        if self.safety_mode != SafetyMode.PROTECTIVE_STOP:
+            return True
+        assert self.protective_stop_t is not None
+        if self.t - self.protective_stop_t < UNLOCK_DELAY_S:
+            return False
+        self.safety_mode = SafetyMode.NORMAL
+        self.popup_open = False
+        return True
+
+    def set_mode_later(self, delay_s: float, mode: RobotMode) -> None:
+        self._pending_modes.append((self.t + delay_s, mode))
+
+    def power_off(self) -> None:
+        self.stop_program("power off", self.safety_stop_decel)
+        self._pending_modes.clear()
+        self.robot_mode = RobotMode.POWER_OFF
+
+    # --- one control cycle -------------------------------------------------------------------------------------
+
+    def write_inputs(self, names: tuple[str, ...], values: tuple[object, ...]) -> None:
+        """An RTDE client's input package: store the values and note the update time (the watchdog's food)."""
+        for name, value in zip(names, values, strict=True):
+            self.input_updated[name] = self.t
+            if name.startswith("input_int_register_"):
+                self.input_ints[int(name[19:])] = int(value)  # type: ignore[call-overload]
+            elif name.startswith("input_double_register_"):
+                self.input_doubles[int(name[22:])] = float(value)  # type: ignore[arg-type]
+            elif name.startswith("input_bit_register_"):
+                self.input_bits[int(name[19:])] = bool(value)
+
+    def step(self, t: float, t_mono_ns: int) -> None:
+        """Advance the controller to time ``t`` (s since start)."""
+        dt = t - self.t
+        self.t = t
+        if self._pending_modes and self._pending_modes[0][0] <= t:
+            self.robot_mode = self._pending_modes.pop(0)[1]
+        self._check_watchdog()
+        if self.program is not None and not self.paused and not self.program.step(self, t):
+            self.program = None
+            self.watchdog = None
+        self._step_motion(t, dt)
+        self.world.set_tcp(t_mono_ns, self.pose, tuple(float(v) for v in self.speed))
+        self.force_n = float(self.world.tool_force_n())
+        if self.force_n > self.protective_stop_force_n and self.safety_mode == SafetyMode.NORMAL:
+            self.protective_stop(f"tool force {self.force_n:.1f} N exceeds the limit of "
+                                 f"{self.protective_stop_force_n:.1f} N")
+
+    def _check_watchdog(self) -> None:
+        if self.watchdog is None or self.program is None:
+            return
+        name, min_hz, action = self.watchdog
+        last = self.input_updated.get(name, -1e9)
+        if self.t - last > 1.0 / min_hz:
+            if action == "ignore":
+                return
+            self.say(f"RTDE input watchdog: {name} not updated at {min_hz} Hz; program {action}ped", LEVEL_WARNING,
+                     "RTDE")
+            if action == "pause":
+                self.paused = True
+                self.stopl(self.program_stop_decel)
+            else:
+                self.stop_program("RTDE watchdog")
+
+    def _step_motion(self, t: float, dt: float) -> None:
+        seg = self.segment
+        if seg is None:
+            self.speed = np.zeros(6)
+            self.qd = (0.0,) * 6
+            return
+        s = seg.sample(t - self.seg_t0)
+        prev_q = self.q
+        prev_pos = self.pos
+        self.pos = s.position
+        self.rot = s.rotation
+        if s.q is not None:
+            self.q = s.q
+        else:
+            self.q = self.kin.inverse(self.pose, prev_q, tol=1e-9)
+        dt = max(dt, 1e-9)
+        self.qd = tuple((a - b) / dt for a, b in zip(self.q, prev_q, strict=True))
+        if s.q is not None:
+            self.speed = np.concatenate([(self.pos - prev_pos) / dt, np.zeros(3)])
+        else:
+            self.speed = s.speed
+        if s.done:
+            self.segment = None
+            self.speed = np.zeros(6)

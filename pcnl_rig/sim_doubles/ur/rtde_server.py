@@ -1,0 +1,220 @@
+"""The double's RTDE server: protocol versions 1 and 2, recipes, input ownership, streaming from the control loop."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import socket
+import threading
+from dataclasses import dataclass, field
+
+from pcnl_rig.drivers.ur import rtde_codec as c
+from pcnl_rig.drivers.ur.rtde_variables import INPUT_VARIABLES, OUTPUT_VARIABLES, UPPER_REGISTER_RANGE
+from pcnl_rig.errors import DecodeError
+from pcnl_rig.sim_doubles.ur.arm import SimArm
+from pcnl_rig.sim_doubles.ur.netutil import Listener, Writer
+
+log = logging.getLogger(__name__)
+
+_ZERO = {"DOUBLE": 0.0, "UINT32": 0, "INT32": 0, "UINT64": 0, "UINT8": 0, "BOOL": False, "VECTOR3D": (0.0,) * 3,
+         "VECTOR6D": (0.0,) * 6, "VECTOR6INT32": (0,) * 6, "VECTOR6UINT32": (0,) * 6}
+#: What a variable reads when the double does not simulate it.
+DEFAULTS: dict[str, object] = {name: _ZERO[t] for name, t in OUTPUT_VARIABLES.items()}
+
+
+@dataclass
+class OutputRecipe:
+    recipe: c.Recipe
+    every: int  # send every n-th control cycle
+
+
+@dataclass
+class Session:
+    """One RTDE client connection."""
+
+    writer: Writer
+    version: int = 1
+    outputs: dict[int, OutputRecipe] = field(default_factory=dict)
+    inputs: dict[int, c.Recipe] = field(default_factory=dict)
+    streaming: bool = False
+    held: list[bytes] = field(default_factory=list)
+    hold_cycles: int = 0
+
+
+def _register_index(name: str) -> int | None:
+    for prefix in ("input_int_register_", "input_double_register_"):
+        if name.startswith(prefix):
+            return int(name[len(prefix):])
+    return None
+
+
+class RTDEServer:
+    """Serves RTDE on ``host:port``; :meth:`publish` is called by the control loop once per cycle.
+
+    :param base_hz: the controller's own cycle rate (125 on a CB3, 500 on an e-Series).
+    :param version: the controller version reported by ``v``.
+    """
+
+    def __init__(self, arm: SimArm, host: str, port: int, base_hz: float, version: tuple[int, int, int, int],
+                 fieldbus_registers: bool = False) -> None:
+        self.arm = arm
+        self.base_hz = base_hz
+        self.version = version
+        self.fieldbus_registers = fieldbus_registers
+        self.sessions: list[Session] = []
+        self._lock = threading.Lock()
+        self._owners: dict[str, Session] = {}
+        self._listener = Listener(host, port, self._serve, "rtde")
+        self.port = self._listener.port
+
+    def start(self) -> None:
+        self._listener.start()
+
+    def close(self) -> None:
+        self._listener.close()
+        self.drop_all()
+
+    def drop_all(self) -> None:
+        """Close every client connection (fault injection, shutdown)."""
+        with self._lock:
+            sessions = list(self.sessions)
+        for s in sessions:
+            s.writer.close()
+
+    # --- per client --------------------------------------------------------------------------------------------
+
+    def _serve(self, sock: socket.socket) -> None:
+        session = Session(Writer(sock))
+        with self._lock:
+            self.sessions.append(session)
+        framer = c.Framer()
+        try:
+            while not session.writer.closed:
+                try:
+                    chunk = sock.recv(65536)
+                except OSError:
+                    break
+                if not chunk:
+                    break
+                for msg_type, payload in framer.feed(chunk):
+                    self._handle(session, msg_type, payload)
+        except DecodeError as err:
+            log.warning("RTDE double: dropping a client that sent a bad frame: %s", err)
+        finally:
+            session.writer.close()
+            with self._lock:
+                if session in self.sessions:
+                    self.sessions.remove(session)
+                for name in [n for n, s in self._owners.items() if s is session]:
+                    del self._owners[name]
+            with contextlib.suppress(OSError):
+                sock.close()
+
+    def _reply(self, session: Session, msg: c.Message) -> None:
+        session.writer.send(c.encode(msg, session.version))
+
+    def _handle(self, session: Session, msg_type: int, payload: bytes) -> None:
+        msg = c.decode_from_client(msg_type, payload, session.version)
+        if isinstance(msg, c.RequestProtocolVersion):
+            ok = msg.version in (1, 2)
+            if ok:
+                session.version = msg.version
+            self._reply(session, c.ProtocolVersionReply(ok))
+        elif isinstance(msg, c.GetURControlVersion):
+            self._reply(session, c.URControlVersion(*self.version))
+        elif isinstance(msg, c.SetupOutputs):
+            self._setup_outputs(session, msg)
+        elif isinstance(msg, c.SetupInputs):
+            self._setup_inputs(session, msg)
+        elif isinstance(msg, c.Start):
+            session.streaming = bool(session.outputs)
+            self._reply(session, c.ControlReply(c.CONTROL_PACKAGE_START, session.streaming))
+        elif isinstance(msg, c.Pause):
+            session.streaming = False
+            self._reply(session, c.ControlReply(c.CONTROL_PACKAGE_PAUSE, True))
+        elif isinstance(msg, c.DataPackage):
+            recipe = session.inputs.get(msg.recipe_id or 0)
+            if recipe is None:
+                self._text(session, f"RTDE: input package for unknown recipe id {msg.recipe_id}", c.LEVEL_ERROR)
+                return
+            values = recipe.unpack(msg.data)
+            with self.arm.lock:
+                self.arm.write_inputs(recipe.names, values)
+        elif isinstance(msg, c.TextMessage):
+            log.info("RTDE client says: %s", msg.message)
+
+    def _text(self, session: Session, text: str, level: int) -> None:
+        if session.streaming:
+            self._reply(session, c.TextMessage(text, "RTDE", level))
+
+    def _setup_outputs(self, session: Session, msg: c.SetupOutputs) -> None:
+        types = tuple(OUTPUT_VARIABLES.get(n, c.NOT_FOUND) for n in msg.names)
+        ok = bool(msg.names) and c.NOT_FOUND not in types
+        freq = self.base_hz if msg.frequency is None else min(max(msg.frequency, 1.0), self.base_hz)
+        if session.version == 1:
+            # Protocol 1 has one output recipe and no recipe ids.
+            if ok:
+                session.outputs = {0: OutputRecipe(c.Recipe(msg.names, types, None), 1)}
+            self._reply(session, c.SetupReply(c.CONTROL_PACKAGE_SETUP_OUTPUTS, None, types))
+            return
+        rid = 0
+        if ok:
+            rid = len(session.outputs) + 1
+            every = max(1, round(self.base_hz / freq))
+            session.outputs[rid] = OutputRecipe(c.Recipe(msg.names, types, rid), every)
+        self._reply(session, c.SetupReply(c.CONTROL_PACKAGE_SETUP_OUTPUTS, rid, types))
+
+    def _setup_inputs(self, session: Session, msg: c.SetupInputs) -> None:
+        types: list[str] = []
+        with self._lock:
+            for name in msg.names:
+                t = INPUT_VARIABLES.get(name, c.NOT_FOUND)
+                idx = _register_index(name)
+                owner = self._owners.get(name)
+                held = owner is not None and owner is not session and not owner.writer.closed
+                fieldbus = self.fieldbus_registers and idx is not None and idx not in UPPER_REGISTER_RANGE
+                if t != c.NOT_FOUND and (held or fieldbus):
+                    t = c.IN_USE
+                types.append(t)
+            ok = bool(msg.names) and c.NOT_FOUND not in types and c.IN_USE not in types
+            rid = 0
+            if ok:
+                rid = len(session.inputs) + 1
+                session.inputs[rid] = c.Recipe(msg.names, types, rid)
+                for name in msg.names:
+                    self._owners[name] = session
+        self._reply(session, c.SetupReply(c.CONTROL_PACKAGE_SETUP_INPUTS, rid, tuple(types)))
+
+    # --- streaming (control loop) ------------------------------------------------------------------------------
+
+    def publish(self, cycle: int, values: dict[str, object], messages: list[c.TextMessage], send: bool,
+                hold_back: int) -> None:
+        """Send this cycle's packages to every streaming client.
+
+        :param send: False while the stream is stalled (fault injection).
+        :param hold_back: > 0 to hold this cycle's packages back for that many cycles (late packages).
+        """
+        with self._lock:
+            sessions = [s for s in self.sessions if s.streaming]
+        for s in sessions:
+            out = bytearray()
+            for m in messages:
+                out += c.encode(m, s.version)
+            if send:
+                for orec in s.outputs.values():
+                    if cycle % orec.every:
+                        continue
+                    r = orec.recipe
+                    row = [values[n] for n in r.names]
+                    out += c.encode(c.DataPackage(r.recipe_id, r.pack(row)), s.version)  # type: ignore[arg-type]
+            if hold_back > 0 and s.hold_cycles == 0:
+                s.hold_cycles = hold_back
+            if s.hold_cycles > 0:
+                s.held.append(bytes(out))
+                s.hold_cycles -= 1
+                continue
+            if s.held:
+                out = bytearray(b"".join(s.held)) + out
+                s.held.clear()
+            if out:
+                s.writer.send(bytes(out))
