@@ -1,0 +1,539 @@
+"""The runner: a state machine executing a validated plan on a connected rig, safely, recording every trial.
+
+States: ``idle → preflight → running (trial i, phase) → stopping → done``.  Per trial: travel to above the site,
+approach to the stand-off, settle, zero the sensor, insert at constant speed, dwell, retract.  Each trial is recorded
+to its own MCAP file; the series has its own small MCAP file (events, run_start / run_stop) and an index CSV.
+
+Every exit path — success, safety trip, exception, Ctrl-C — stops the arm, writes a ``run_stop`` with status and
+reason to every file it opened, and closes them (bluesky's one ``finally``).  A trip fails its trial; the arm pulls
+the needle out only when that is safe (:attr:`Trip.retract_allowed`), and the series goes on only if the protocol says
+so *and* the needle is out.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pcnl_rig.config import rig_to_toml
+from pcnl_rig.errors import DeviceFault, RigTimeoutError, SafetyTrip
+from pcnl_rig.experiment.index import write_index
+from pcnl_rig.experiment.interrupt import Interrupted, InterruptGuard
+from pcnl_rig.experiment.metrics import TrialMetrics, insertion_metrics
+from pcnl_rig.experiment.plan import FT300_RATE_HZ, Phase, Plan, Trial, move_duration_s, site_pose, tip_depth_mm
+from pcnl_rig.experiment.progress import ProgressSink, ProgressSnapshot
+from pcnl_rig.experiment.protocol import effective_workspace
+from pcnl_rig.experiment.rig import Rig
+from pcnl_rig.experiment.safety import SafetyLimits, SafetyMonitor, Trip
+from pcnl_rig.recording.recorder import Recorder
+from pcnl_rig.records import RobotState, Wrench, WrenchSample
+from pcnl_rig.timebase import monotonic_ns, wall_ns
+
+log = logging.getLogger(__name__)
+
+#: The runner's loop wakes this often to refresh the display and check for Ctrl-C (s); trips wake it at once.
+LOOP_PERIOD_S = 0.02
+#: A move may take this much longer than planned before it counts as stuck (factor, plus a fixed margin).
+TIMEOUT_FACTOR, TIMEOUT_MARGIN_S = 1.5, 3.0
+#: A move counts as arrived when the TCP is this close to its target (mm).
+ARRIVAL_TOLERANCE_MM = 2.0
+#: After a trip, wait this long at most for the arm to come to rest before deciding what next (s).
+STOP_SETTLE_TIMEOUT_S = 2.0
+
+RecorderFactory = Callable[..., Recorder]
+
+
+@dataclass
+class TrialResult:
+    """What happened in one trial."""
+
+    trial: Trial
+    status: str
+    reason: str
+    path: Path
+    metrics: TrialMetrics = field(default_factory=TrialMetrics)
+    trip: Trip | None = None
+    retracted: bool = True
+    start_wall_ns: int = 0
+    duration_s: float = 0.0
+    offset: Wrench | None = None
+
+    def index_row(self, out_dir: Path) -> dict[str, object]:
+        t, trip = self.trial, self.trip
+        row: dict[str, object] = {
+            "trial": t.index, "site": t.site.name, "speed_mm_s": t.speed_mm_s, "depth_mm": t.depth_mm,
+            "repeat": t.repeat, "status": self.status, "reason": self.reason,
+            "file": str(self.path.relative_to(out_dir)) if self.path.is_relative_to(out_dir) else str(self.path),
+            "predicted_peak_n": t.predicted_peak_n, "retracted": self.retracted, "start_wall_ns": self.start_wall_ns,
+            "duration_s": self.duration_s, **self.metrics.as_fields(),
+        }
+        if trip is not None:
+            row.update(trip_monitor=trip.monitor, trip_value=trip.value, trip_limit=trip.limit,
+                       stop_latency_ms=trip.stop_latency_ms, overshoot_mm=trip.overshoot_mm)
+        return row
+
+
+@dataclass
+class SeriesResult:
+    """What happened in the whole series."""
+
+    status: str
+    reason: str
+    out_dir: Path
+    trials: list[TrialResult]
+    index_path: Path
+    series_path: Path
+
+
+class _Live:
+    """The newest values from the streams, for the display, the needle topic and the metrics (written by readers)."""
+
+    def __init__(self) -> None:
+        self.offset = Wrench()
+        self.depth_mm = math.nan
+        self.velocity_mm_s = 0.0
+        self.force_n = 0.0
+        self.state: RobotState | None = None
+        self.force_count = 0
+        self.zero_buffer: list[Wrench] | None = None
+        self.zero_target = 0
+        self.zero_done = threading.Event()
+        self.insert_samples: list[tuple[float, float]] | None = None
+
+
+class Runner:
+    """Executes a plan on a rig.
+
+    :param rig: the connected rig (production adapters or the mock).
+    :param plan: a plan that passed every check (:func:`~pcnl_rig.experiment.dryrun.require_plan_ok`).
+    :param out_dir: where the series' files go (created; must not exist or be empty).
+    :param run_info: operator, notes, protocol file bytes (``protocol_bytes``) and anything else to record.
+    :param recorder_factory: makes a :class:`Recorder` (path, run_start=…, attachments=…, view=…).
+    :param progress: the live display.
+    :param interrupt: the Ctrl-C guard (the runner installs one itself when not given).
+    """
+
+    def __init__(self, rig: Rig, plan: Plan, out_dir: Path, run_info: dict[str, Any] | None = None, *,
+                 recorder_factory: RecorderFactory = Recorder, progress: ProgressSink | None = None,
+                 interrupt: InterruptGuard | None = None, view: Any = None) -> None:
+        self.rig = rig
+        self.plan = plan
+        self.out_dir = Path(out_dir)
+        self.info = dict(run_info or {})
+        self._recorder_factory = recorder_factory
+        self.progress = progress or ProgressSink()
+        self.interrupt = interrupt or InterruptGuard()
+        self._view = view
+        self.state = "idle"
+        self._tick = threading.Event()  # never set: a timed wait for polling loops
+        self._live = _Live()
+        self._rec: Recorder | None = None
+        self._trial: Trial | None = None
+        self._phase = ""
+        self._phase_t0 = 0.0
+        self._remaining_s = plan.duration_s
+        self._failed = 0
+        protocol, cfg = plan.protocol, rig.config
+        lim = protocol.limits
+        self.limits = SafetyLimits(
+            max_force_n=min(lim.max_force_n, cfg.limits.max_force_n),
+            max_depth_mm=min(lim.max_depth_mm, cfg.limits.max_depth_mm),
+            force_stale_s=min(lim.force_stale_s, cfg.limits.force_stale_s),
+            robot_stale_s=lim.robot_stale_s,
+            workspace=effective_workspace(protocol, cfg),
+        )
+        first = plan.trials[0].site if plan.trials else protocol.sites[0]
+        self.monitor = SafetyMonitor(self.limits, self._stop_arm, lambda s: tip_depth_mm(first, s.tcp_pose),
+                                     on_trip=self._on_trip)
+        self.trip_events: list[Trip] = []
+
+    # ------------------------------------------------------------ reader threads
+    def _stop_arm(self) -> int | None:
+        return self.rig.robot.stop()
+
+    def _on_trip(self, trip: Trip) -> None:
+        self.trip_events.append(trip)
+
+    def _on_state(self, state: RobotState) -> None:
+        self.monitor.on_robot_state(state)  # safety first: the stop must not wait for recording
+        live = self._live
+        live.state = state
+        live.depth_mm = self.monitor.last_depth_mm
+        live.velocity_mm_s = -1000.0 * float(state.tcp_speed[2])  # along the insertion axis (−z)
+        rec = self._rec
+        if rec is not None:
+            rec.record_robot_state(state)
+
+    def _on_wrench(self, sample: WrenchSample) -> None:
+        live = self._live
+        zeroed = sample.wrench - live.offset
+        axial = -zeroed.fz  # sensor z = needle axis; resistance shows as negative fz
+        self.monitor.on_force(axial, sample.t_mono_ns)
+        live.force_n = axial
+        live.force_count += 1
+        buf = live.zero_buffer
+        if buf is not None and len(buf) < live.zero_target:
+            buf.append(sample.wrench)
+            if len(buf) >= live.zero_target:
+                live.zero_done.set()
+        ins = live.insert_samples
+        if ins is not None:
+            ins.append((live.depth_mm, axial))
+        rec = self._rec
+        if rec is not None:
+            rec.record_wrench(sample, zeroed)
+            rec.record_needle(sample.t_mono_ns, live.depth_mm, live.velocity_mm_s, axial)
+
+    def _on_fault(self, monitor: str, message: str) -> None:
+        self.monitor.on_device_fault(monitor, message)
+
+    # --------------------------------------------------------------------- run
+    def run(self) -> SeriesResult:
+        """Run the whole series; never leaves the arm moving or a file without its ``run_stop``.
+
+        :raises Exception: an unexpected error is recorded as ``fail`` in every open file, then re-raised.
+        """
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        series_path = self.out_dir / "series.mcap"
+        index_path = self.out_dir / "index.csv"
+        results: list[TrialResult] = []
+        status, reason = "fail", "the runner did not finish"
+        attachments = self._attachments()
+        self.monitor.watch_interrupt(self.interrupt)
+        with self.interrupt, self.monitor, self._recorder_factory(
+                series_path, run_start=self._series_start(), attachments=attachments) as series:
+            try:
+                self._set_state("preflight", series)
+                self._preflight(series)
+                self._set_state("running", series)
+                status, reason = self._run_trials(series, results, index_path)
+            except Interrupted:
+                status, reason = "abort", "interrupted by the operator (Ctrl-C)"
+            except KeyboardInterrupt:
+                status, reason = "abort", "interrupted by the operator (Ctrl-C)"
+            except BaseException as err:
+                status, reason = "fail", f"{type(err).__name__}: {err}"
+                raise
+            finally:
+                self._set_state("stopping", series)
+                self._stop_quietly()
+                write_index(index_path, [r.index_row(self.out_dir) for r in results])
+                series.event("note", "series_end", status=status, reason=reason, trials=len(results),
+                             failed=sum(r.status != "success" for r in results))
+                series.stop(status, reason)  # type: ignore[arg-type]
+                self.state = "done"
+        return SeriesResult(status, reason, self.out_dir, results, index_path, series_path)
+
+    def _run_trials(self, series: Recorder, results: list[TrialResult], index_path: Path) -> tuple[str, str]:
+        on_trip = self.plan.protocol.series.on_trip
+        for trial in self.plan.trials:
+            self._check_interrupt()
+            result = self._run_trial(trial, results)
+            write_index(index_path, [r.index_row(self.out_dir) for r in results])
+            series.event("note", "trial_end", trial=trial.index, status=result.status, reason=result.reason,
+                         file=str(result.path.name))
+            self.progress.message(f"{trial.label}: {result.status}" + (f" — {result.reason}" if result.reason
+                                                                       else ""))
+            if result.status == "success":
+                continue
+            self._failed += 1
+            trip = result.trip
+            if result.status == "abort":
+                return "abort", result.reason
+            if trip is None:
+                return "fail", f"trial {trial.index}: {result.reason}"
+            if on_trip == "continue" and trip.retract_allowed and result.retracted:
+                continue
+            why = "the protocol says stop on a trip" if on_trip == "stop" else "the needle could not be retracted" \
+                if not result.retracted else f"a {trip.monitor} trip always ends the series"
+            return "fail", f"trial {trial.index}: {result.reason}; series stopped ({why})"
+        failed = [r.trial.index for r in results if r.status != "success"]
+        if failed:
+            return "fail", f"{len(failed)} trial(s) failed: {', '.join(map(str, failed))}"
+        return "success", ""
+
+    # ---------------------------------------------------------------- preflight
+    def _preflight(self, series: Recorder) -> None:
+        """Subscribe, check both streams are alive, the arm is ready and in the air, and zero once."""
+        robot, sensor = self.rig.robot, self.rig.sensor
+        robot.subscribe(self._on_state)
+        sensor.subscribe(self._on_wrench)
+        self.rig.fault_listeners.append(self._on_fault)
+        deadline = monotonic_ns() + int(5e9)
+        while self._live.state is None or self._live.force_count == 0:
+            self._check_interrupt()
+            if monotonic_ns() > deadline:
+                which = "robot state" if self._live.state is None else "force samples"
+                raise DeviceFault(f"preflight: no {which} within 5 s — check the device is connected and streaming")
+            self._tick.wait(LOOP_PERIOD_S)
+        state = self._live.state
+        assert state is not None
+        if state.emergency_stopped or state.protective_stopped:
+            raise DeviceFault(f"preflight: the robot is in safety mode {state.safety_mode} (protective or emergency "
+                              "stop): clear it on the teach pendant first")
+        pose = state.tcp_pose
+        if not self.limits.workspace.contains((pose.x, pose.y, pose.z)):
+            raise DeviceFault(f"preflight: the TCP ({pose.x:.3f}, {pose.y:.3f}, {pose.z:.3f}) m is outside the "
+                              "protocol's workspace: jog the arm into it first")
+        depths = [tip_depth_mm(s, pose) for s in self.plan.protocol.sites]
+        in_gel = [s.name for s, d in zip(self.plan.protocol.sites, depths, strict=True)
+                  if d > -1.0 and abs(pose.x - s.surface[0]) < 0.03 and abs(pose.y - s.surface[1]) < 0.03]
+        if in_gel:
+            raise DeviceFault(f"preflight: the needle tip is at or below the surface of site {in_gel[0]}: jog the arm "
+                              "up first")
+        offset = self._zero(self.plan.protocol.zeroing.samples)
+        series.event("note", "preflight_ok", tcp=pose.as_list(), offset=list(offset.as_tuple()))
+        self.monitor.arm()
+
+    # -------------------------------------------------------------------- trial
+    def _run_trial(self, trial: Trial, results: list[TrialResult]) -> TrialResult:
+        path = self.out_dir / f"{trial.slug}.mcap"
+        self._trial = trial
+        site = trial.site
+        self.monitor.arm(depth_of=lambda s: tip_depth_mm(site, s.tcp_pose))
+        t0, w0 = monotonic_ns(), wall_ns()
+        result = TrialResult(trial, "fail", "the trial did not finish", path, start_wall_ns=w0)
+        results.append(result)  # before anything can fail, so the index always has the row
+        rec = self._recorder_factory(path, run_start=self._trial_start(trial), attachments=self._attachments(),
+                                     **({"view": self._view} if self._view is not None else {}))
+        with rec:
+            self._rec = rec
+            try:
+                for phase in trial.phases:
+                    self._run_phase(trial, phase, rec, result)
+                result.status = "success"
+                rec.stop("success", "", **result.metrics.as_fields())
+            except SafetyTrip as trip_err:
+                self._after_trip(trial, rec, result, trip_err)
+            except (Interrupted, KeyboardInterrupt):
+                self._stop_quietly()
+                result.status, result.reason = "abort", "interrupted by the operator (Ctrl-C)"
+                result.retracted = False
+                rec.event("command", "stop", trial=trial.index, reason=result.reason)
+                rec.stop("abort", result.reason)
+                raise
+            except BaseException as err:
+                self._stop_quietly()
+                result.status, result.reason = "fail", f"{type(err).__name__}: {err}"
+                result.retracted = False
+                rec.stop("fail", result.reason)
+                raise
+            finally:
+                self._live.insert_samples = None
+                self._rec = None
+                result.duration_s = (monotonic_ns() - t0) / 1e9
+        return result
+
+    def _run_phase(self, trial: Trial, phase: Phase, rec: Recorder, result: TrialResult) -> None:
+        self._phase, self._phase_t0 = phase.name, monotonic_ns() / 1e9
+        fields: dict[str, Any] = {"duration_s": phase.duration_s, "end_depth_mm": phase.end_depth_mm}
+        if phase.target is not None:
+            fields.update(target=phase.target.as_list(), speed_mm_s=phase.speed_mm_s, accel_mm_s2=phase.accel_mm_s2)
+        rec.phase(phase.name, trial=trial.index, **fields)
+        if phase.name == "zero":
+            self.monitor.set_force_check(False)
+            try:
+                result.offset = self._zero(self.plan.protocol.zeroing.samples)
+            finally:
+                self.monitor.set_force_check(True)
+            rec.event("note", "zero_offset", trial=trial.index, offset=list(result.offset.as_tuple()))
+        elif phase.name == "insert":
+            self._live.insert_samples = []
+            self._move(phase, rec, trial)
+            samples = np.array(self._live.insert_samples or [(math.nan, math.nan)], dtype=float)
+            self._live.insert_samples = None
+            result.metrics = insertion_metrics(samples[:, 0], samples[:, 1], trial.depth_mm)
+        elif phase.target is not None:
+            self._move(phase, rec, trial)
+        else:
+            self._wait(phase.duration_s)
+        self._remaining_s -= phase.duration_s
+
+    def _move(self, phase: Phase, rec: Recorder, trial: Trial) -> None:
+        assert phase.target is not None
+        target = phase.target
+        rec.event("command", "move_linear", trial=trial.index, phase=phase.name, target=target.as_list(),
+                  speed_mm_s=phase.speed_mm_s, accel_mm_s2=phase.accel_mm_s2)
+        self._check_trip()
+        self.rig.robot.start_move(target, phase.speed_mm_s / 1000.0, phase.accel_mm_s2 / 1000.0)
+        timeout_s = phase.duration_s * TIMEOUT_FACTOR + TIMEOUT_MARGIN_S
+        deadline = monotonic_ns() + int(timeout_s * 1e9)
+        while True:
+            self._check_trip()
+            self._check_interrupt()
+            if self.rig.robot.motion_done():
+                break
+            if monotonic_ns() > deadline:
+                raise RigTimeoutError(f"{phase.name} did not finish within {timeout_s:.1f} s (planned "
+                                      f"{phase.duration_s:.1f} s)")
+            self._show()
+            self.monitor.tripped.wait(LOOP_PERIOD_S)
+        self._check_trip()
+        state = self.rig.robot.latest_state()
+        if state is not None:
+            p = state.tcp_pose
+            miss = 1000.0 * math.dist((p.x, p.y, p.z), (target.x, target.y, target.z))
+            if miss > ARRIVAL_TOLERANCE_MM:
+                raise DeviceFault(f"{phase.name}: the arm stopped {miss:.1f} mm from its target")
+
+    def _wait(self, duration_s: float) -> None:
+        deadline = monotonic_ns() + int(duration_s * 1e9)
+        while monotonic_ns() < deadline:
+            self._check_trip()
+            self._check_interrupt()
+            self._show()
+            self.monitor.tripped.wait(min(LOOP_PERIOD_S, max(0.0, (deadline - monotonic_ns()) / 1e9)))
+        self._check_trip()
+
+    def _zero(self, n: int) -> Wrench:
+        """Average the next ``n`` raw samples (needle in air) as the new offset."""
+        live = self._live
+        live.zero_done.clear()
+        live.zero_target = n
+        live.zero_buffer = []
+        timeout_s = 3.0 * n / FT300_RATE_HZ + 2.0
+        deadline = monotonic_ns() + int(timeout_s * 1e9)
+        try:
+            while not live.zero_done.wait(LOOP_PERIOD_S):
+                self._check_trip()
+                self._check_interrupt()
+                self._show()
+                if monotonic_ns() > deadline:
+                    got = len(live.zero_buffer or [])
+                    raise RigTimeoutError(f"zeroing: got {got} of {n} force samples within {timeout_s:.1f} s")
+            buf = np.array([w.as_tuple() for w in live.zero_buffer[:n]], dtype=float)
+        finally:
+            live.zero_buffer = None
+        offset = Wrench.from_seq(buf.mean(axis=0))
+        live.offset = offset
+        return offset
+
+    # --------------------------------------------------------------- trips
+    def _check_trip(self) -> None:
+        if self.monitor.tripped.is_set():
+            trip = self.monitor.trip
+            assert trip is not None
+            raise SafetyTrip(trip.message, monitor=trip.monitor, value=trip.value, limit=trip.limit)
+
+    def _check_interrupt(self) -> None:
+        if self.interrupt.requested:
+            raise Interrupted()
+
+    def _after_trip(self, trial: Trial, rec: Recorder, result: TrialResult, err: SafetyTrip) -> None:
+        """The arm was stopped by the monitor: let it come to rest, record the numbers, retract if safe."""
+        self._wait_still(STOP_SETTLE_TIMEOUT_S)
+        trip = self.monitor.trip
+        assert trip is not None
+        result.trip = trip
+        result.status = "fail"
+        result.reason = f"safety trip ({trip.monitor}) in {self._phase}: {trip.message}"
+        rec.event("safety_trip", trip.monitor, trial=trial.index, phase=self._phase, **trip.as_fields())
+        samples = self._live.insert_samples
+        if samples:
+            arr = np.array(samples, dtype=float)
+            result.metrics = insertion_metrics(arr[:, 0], arr[:, 1], trial.depth_mm)
+        self._live.insert_samples = None
+        result.retracted = False
+        if trip.retract_allowed and not self.interrupt.requested:
+            result.retracted = self._retract_after_trip(trial, rec)
+        rec.stop("fail", result.reason, retracted=result.retracted, **trip.as_fields())
+
+    def _wait_still(self, timeout_s: float) -> None:
+        deadline = monotonic_ns() + int(timeout_s * 1e9)
+        while monotonic_ns() < deadline and not self.rig.robot.motion_done():
+            self._tick.wait(LOOP_PERIOD_S)
+
+    def _retract_after_trip(self, trial: Trial, rec: Recorder) -> bool:
+        ret = self.plan.protocol.retraction
+        if abs(self._live.force_n) > self.limits.max_force_n:
+            rec.event("note", "no_retract", trial=trial.index, reason="force still beyond the limit")
+            return False
+        target = site_pose(trial.site, (self.plan.travel_z_m - trial.site.surface[2]) * 1000.0)
+        state = self.rig.robot.latest_state()
+        here = state.tcp_pose if state is not None else target
+        distance = 1000.0 * math.dist((here.x, here.y, here.z), (target.x, target.y, target.z))
+        phase = Phase("retract", move_duration_s(distance, ret.speed_mm_s, ret.acceleration_mm_s2), target,
+                      ret.speed_mm_s, ret.acceleration_mm_s2, distance)
+        self.monitor.arm()
+        rec.phase("retract_after_trip", trial=trial.index)
+        try:
+            self._move(phase, rec, trial)
+        except SafetyTrip as again:
+            rec.event("safety_trip", again.monitor, trial=trial.index, phase="retract_after_trip",
+                      value=again.value, limit=again.limit, message=str(again))
+            return False
+        except (RigTimeoutError, DeviceFault) as err:
+            self._stop_quietly()
+            rec.event("note", "no_retract", trial=trial.index, reason=str(err))
+            return False
+        return True
+
+    def _stop_quietly(self) -> None:
+        try:
+            self.rig.robot.stop()
+        except Exception as err:  # on the way out nothing may mask the original cause; the driver's watchdog holds
+            log.error("stopping the arm failed: %s", err)
+
+    # -------------------------------------------------------------- display
+    def _show(self) -> None:
+        trial = self._trial
+        if trial is None:
+            return
+        elapsed = monotonic_ns() / 1e9 - self._phase_t0
+        phase_s = trial.phase(self._phase).duration_s if self._phase in {p.name for p in trial.phases} else 0.0
+        self.progress.update(ProgressSnapshot(trial.index, len(self.plan.trials), trial.site.name, self._phase,
+                                              self._live.depth_mm, self._live.force_n,
+                                              self._remaining_s - min(elapsed, phase_s), self._failed))
+
+    def _set_state(self, state: str, series: Recorder) -> None:
+        self.state = state
+        series.event("note", "state", state=state)
+
+    # -------------------------------------------------------------- metadata
+    def _attachments(self) -> dict[str, tuple[bytes, str]]:
+        out = {"rig.toml": (rig_to_toml(self.rig.config).encode(), "application/toml")}
+        proto = self.info.get("protocol_bytes")
+        if isinstance(proto, bytes):
+            out["protocol.toml"] = (proto, "application/toml")
+        return out
+
+    def _common_start(self) -> dict[str, object]:
+        p = self.plan.protocol
+        proto = self.info.get("protocol_bytes")
+        return {
+            "protocol": p.name,
+            "protocol_sha256": hashlib.sha256(proto).hexdigest() if isinstance(proto, bytes) else "",
+            "protocol_path": str(self.info.get("protocol_path", "")),
+            "operator": str(self.info.get("operator", "")),
+            "notes": str(self.info.get("notes", "")),
+            "gel": p.gel.model_dump(),
+            "needle": p.needle.model_dump(),
+            "limits": {"max_force_n": self.limits.max_force_n, "max_depth_mm": self.limits.max_depth_mm,
+                       "force_stale_s": self.limits.force_stale_s, "robot_stale_s": self.limits.robot_stale_s,
+                       "workspace": self.limits.workspace.model_dump()},
+            "rig": self.rig.config.model_dump(),
+            "devices": self.rig.identity,
+            "series_dir": str(self.out_dir),
+        }
+
+    def _series_start(self) -> dict[str, object]:
+        return {"kind": "series", **self._common_start(), "trials": len(self.plan.trials),
+                "planned_duration_s": self.plan.duration_s}
+
+    def _trial_start(self, trial: Trial) -> dict[str, object]:
+        return {
+            "kind": "trial", **self._common_start(), "trial": trial.index, "site": trial.site.name,
+            "site_surface_m": list(trial.site.surface), "speed_mm_s": trial.speed_mm_s, "depth_mm": trial.depth_mm,
+            "repeat": trial.repeat, "predicted_peak_n": trial.predicted_peak_n,
+            "zero_offset": list(self._live.offset.as_tuple()),
+            "phases": [{"name": ph.name, "duration_s": ph.duration_s, "end_depth_mm": ph.end_depth_mm,
+                        "speed_mm_s": ph.speed_mm_s} for ph in trial.phases],
+        }

@@ -1,0 +1,186 @@
+"""The runner's state machine and safety logic over the in-process mock rig (no sockets): fast logic tests.
+
+The same behaviours are shown end to end over the real doubles in test_experiment_e2e.py.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import TEST_LIMITS
+
+from pcnl_rig.config import RigConfig
+from pcnl_rig.experiment.index import read_index
+from pcnl_rig.experiment.interrupt import InterruptGuard
+from pcnl_rig.experiment.mock import MockRobot, MockSensor, gel_profile, mock_rig, needle_down
+from pcnl_rig.experiment.plan import build_plan
+from pcnl_rig.experiment.protocol import Protocol
+from pcnl_rig.experiment.rig import Rig
+from pcnl_rig.experiment.runner import Runner
+from pcnl_rig.recording.loader import load_run
+
+
+@pytest.fixture
+def rig() -> Iterator[tuple[Rig, MockRobot, MockSensor]]:
+    start = needle_down(0.40, -0.12, 0.13)
+    r, robot, sensor = mock_rig(RigConfig(limits=TEST_LIMITS), start, gel_profile(0.10, stiffness_n_per_mm=0.1))
+    yield r, robot, sensor
+    sensor.close()
+    robot.close()
+
+
+def _runner(rig: Rig, protocol: Protocol, out: Path, **kw: Any) -> Runner:
+    plan = build_plan(protocol, rig.config)
+    return Runner(rig, plan, out, {"operator": "test", "protocol_bytes": b"# protocol"}, **kw)
+
+
+def _watch(robot: MockRobot, when: Callable[[], bool], then: Callable[[], None]) -> None:
+    """Run ``then`` once ``when`` turns true (polled from a robot subscription, i.e. on a real state stream)."""
+    done = threading.Event()
+
+    def cb(_state: object) -> None:
+        if not done.is_set() and when():
+            done.set()
+            then()
+
+    robot.subscribe(cb)
+
+
+def test_full_series_succeeds_and_files_load(rig: tuple[Rig, MockRobot, MockSensor], tmp_path: Path,
+                                             make_protocol: Callable[..., Protocol]) -> None:
+    r, robot, _ = rig
+    result = _runner(r, make_protocol(), tmp_path / "s").run()
+    assert result.status == "success", result.reason
+    assert [t.status for t in result.trials] == ["success"] * 3
+    rows = read_index(result.index_path)
+    assert [row["status"] for row in rows] == ["success"] * 3
+    for t, row in zip(result.trials, rows, strict=True):
+        run = load_run(t.path)
+        assert run.status == "success"
+        assert run.metadata["run_start"]["operator"] == "test"
+        # The deepest tip position reached is the planned depth (mock arm: exact), recorded in the index.
+        assert float(row["max_depth_mm"]) == pytest.approx(t.trial.depth_mm, abs=1.0)
+        assert float(row["peak_force_n"]) > 0.5
+    series = load_run(result.series_path)
+    assert series.status == "success"
+    assert len(robot.stop_calls) >= 1  # the finally stops the arm on every exit path
+
+
+def test_force_trip_stops_at_once_fails_trial_and_stops_series(rig: tuple[Rig, MockRobot, MockSensor],
+                                                                tmp_path: Path,
+                                                                make_protocol: Callable[..., Protocol]) -> None:
+    r, _, _ = rig
+
+    def edit(d: dict[str, Any]) -> None:
+        d["limits"].update(max_force_n=2.4)
+        d["series"].update(depths_mm=[20.0, 10.0])
+
+    # 2 N at the puncture (3 mm), then 0.6 N + 0.1 N/mm: a 2.4 N limit is crossed at 18 mm in the first trial.
+    protocol = make_protocol(edit)
+    result = _runner(r, protocol, tmp_path / "s").run()
+    assert result.status == "fail"
+    assert "force" in result.reason and "series stopped" in result.reason
+    first = result.trials[0]
+    assert first.status == "fail" and first.trip is not None and first.trip.monitor == "force"
+    assert first.trip.value > 2.4
+    assert 17.0 < first.trip.depth_at_trip_mm < 19.5
+    assert first.trip.stop_latency_ms < 50.0
+    assert first.retracted
+    assert len(result.trials) == 1
+    run = load_run(first.path)
+    assert run.status == "fail"
+    assert "force" in str(run.metadata["run_stop"]["reason"])
+
+
+def test_force_trip_continue_goes_on_with_fresh_site(rig: tuple[Rig, MockRobot, MockSensor], tmp_path: Path,
+                                                      make_protocol: Callable[..., Protocol]) -> None:
+    r, _, _ = rig
+
+    def edit(d: dict[str, Any]) -> None:
+        d["limits"].update(max_force_n=2.4)
+        d["series"].update(on_trip="continue", depths_mm=[10.0, 20.0, 15.0])
+
+    result = _runner(r, make_protocol(edit), tmp_path / "s").run()
+    assert [t.status for t in result.trials] == ["success", "fail", "success"]
+    assert result.status == "fail"
+    assert [t.trial.site.name for t in result.trials] == ["V1", "V2", "V3"]
+
+
+def test_force_stream_stall_trips(rig: tuple[Rig, MockRobot, MockSensor], tmp_path: Path,
+                                  make_protocol: Callable[..., Protocol]) -> None:
+    r, robot, sensor = rig
+    _watch(robot, lambda: (robot.latest_state() is not None and robot.latest_state().tcp_pose.z < 0.095),  # type: ignore[union-attr]
+           lambda: setattr(sensor, "stalled", True))
+    result = _runner(r, make_protocol(), tmp_path / "s").run()
+    first = result.trials[0]
+    assert first.trip is not None and first.trip.monitor == "stale_force"
+    assert not first.retracted  # no force sensing: the arm is left where it stopped
+    assert result.status == "fail"
+    assert load_run(first.path).status == "fail"
+
+
+def test_protective_stop_trips_and_never_retracts(rig: tuple[Rig, MockRobot, MockSensor], tmp_path: Path,
+                                                  make_protocol: Callable[..., Protocol]) -> None:
+    r, robot, _ = rig
+    _watch(robot, lambda: robot.latest_state() is not None and robot.latest_state().tcp_pose.z < 0.095,  # type: ignore[union-attr]
+           lambda: setattr(robot, "safety_mode", 3))
+    result = _runner(r, make_protocol(), tmp_path / "s").run()
+    first = result.trials[0]
+    assert first.trip is not None and first.trip.monitor == "protective_stop"
+    assert not first.retracted
+    assert "protective" in result.reason
+
+
+def test_interrupt_stops_motion_first_then_closes_files(rig: tuple[Rig, MockRobot, MockSensor], tmp_path: Path,
+                                                         make_protocol: Callable[..., Protocol]) -> None:
+    r, robot, _ = rig
+    guard = InterruptGuard()
+
+    def ctrl_c_twice() -> None:
+        guard.request()
+        guard.request()
+
+    _watch(robot, lambda: robot.latest_state() is not None and robot.latest_state().tcp_pose.z < 0.095,  # type: ignore[union-attr]
+           ctrl_c_twice)
+    runner = _runner(r, make_protocol(), tmp_path / "s", interrupt=guard)
+    result = runner.run()
+    assert result.status == "abort"
+    assert "Ctrl-C" in result.reason
+    assert runner.monitor.interrupt_stop_ns > 0
+    assert robot.stop_calls and robot.stop_calls[0] <= runner.monitor.interrupt_stop_ns
+    first = result.trials[0]
+    assert first.status == "abort"
+    assert load_run(first.path).status == "abort"
+    assert load_run(result.series_path).status == "abort"
+    assert read_index(result.index_path)[0]["status"] == "abort"
+
+
+def test_exception_inside_runner_is_recorded_and_reraised(rig: tuple[Rig, MockRobot, MockSensor], tmp_path: Path,
+                                                          make_protocol: Callable[..., Protocol],
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    r, robot, _ = rig
+    runner = _runner(r, make_protocol(), tmp_path / "s")
+    original = runner._wait
+    calls = {"n": 0}
+
+    def broken(duration_s: float) -> None:
+        calls["n"] += 1
+        if calls["n"] == 2:  # the dwell of the first trial: needle in the gel
+            raise RuntimeError("bug in the runner")
+        original(duration_s)
+
+    monkeypatch.setattr(runner, "_wait", broken)
+    n_stops_before = len(robot.stop_calls)
+    with pytest.raises(RuntimeError, match="bug in the runner"):
+        runner.run()
+    assert len(robot.stop_calls) > n_stops_before
+    path = tmp_path / "s" / f"{runner.plan.trials[0].slug}.mcap"
+    run = load_run(path)
+    assert run.status == "fail"
+    assert "bug in the runner" in str(run.metadata["run_stop"]["reason"])
+    assert load_run(tmp_path / "s" / "series.mcap").status == "fail"
+    assert read_index(tmp_path / "s" / "index.csv")[0]["status"] == "fail"
