@@ -107,3 +107,21 @@ def test_overrides_are_validated() -> None:
 def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="file not found"):
         load_spec(tmp_path / "nope.toml")
+
+
+def test_dummy_parameters_set_nothing_but_are_analysed() -> None:
+    from pcnl_rig.analysis.sensitivity.scenarios import field_overrides
+    from pcnl_rig.analysis.sensitivity.study import run_study
+
+    params = [{"path": "synthetic.a", "distribution": "uniform", "low": 0, "high": 1},
+              {"name": "ghost", "dummy": True, "distribution": "uniform", "low": 0, "high": 1}]
+    spec = synthetic_spec(parameters=params, findings=[{"text": "ghost does nothing", "kind": "negligible",
+                                                        "parameter": "ghost", "outputs": ["linear"]}])
+    import numpy as np
+
+    assert set(field_overrides(spec.parameters, None, {"a": np.ones(2), "ghost": np.ones(2)})) == {"synthetic.a"}
+    result = run_study(spec)
+    assert "ghost" in result.samples and result.checks[0].verdict == "agrees"
+    with pytest.raises(ConfigError, match="dummy parameter has a 'name' and no 'path'"):
+        synthetic_spec(parameters=[{"name": "g", "path": "synthetic.a", "dummy": True, "distribution": "fixed",
+                                    "value": 1}], findings=[])

@@ -31,6 +31,13 @@ def _value(measures: pd.DataFrame, output: str, parameter: str, measure: str) ->
     return float(sel["value"].iloc[0]) if len(sel) else float("nan")
 
 
+def _explained(measures: pd.DataFrame, output: str) -> bool:
+    """True if the output varies (its Pearson correlations are defined) — so a NaN partial correlation means the
+    other parameters explain it exactly, not that it is constant."""
+    sel = measures[(measures["output"] == output) & (measures["measure"] == "pearson")]
+    return bool(sel["value"].notna().any())
+
+
 def _outputs_of(f: Finding, spec: StudySpec) -> tuple[str, ...]:
     return f.outputs or spec.outputs
 
@@ -55,6 +62,10 @@ def check_finding(f: Finding, spec: StudySpec, measures: pd.DataFrame, outputs: 
     measure = "pearson" if f.kind == "linear" else f.measure
     sym = _MEASURE_SYMBOL[measure]
     values = {o: _value(measures, o, f.parameter, measure) for o in outs}
+    if f.kind == "negligible" and measure in ("pcc", "prcc"):
+        # A partial correlation is 0/0 when the other parameters explain the output exactly; then this one has
+        # no influence left to show, which is what "negligible" claims.
+        values = {o: 0.0 if np.isnan(v) and _explained(measures, o) else v for o, v in values.items()}
     shown = "; ".join(f"{o}: {sym} = {v:+.2f}" for o, v in values.items())
     if any(np.isnan(v) for v in values.values()):
         return FindingCheck(f, "inconclusive", shown + " (undefined: output or parameter constant)")

@@ -29,7 +29,8 @@ class _ParamBase(FrozenModel):
     ``path`` names one dotted model field; ``paths`` several that take the same value (``*`` matches a list index,
     e.g. ``tissue.layers.*.stiffness`` sets every layer).  With ``nominal``, the sampled value is a physical quantity
     the model does not have as a field (say the tissue's Young's modulus) and each field is set to
-    ``base value × sample / nominal`` — a lumped stiffness scales with the modulus it is derived from.
+    ``base value × sample / nominal`` — a lumped stiffness scales with the modulus it is derived from.  With
+    ``dummy = true`` the parameter is sampled and analysed but sets nothing: for a quantity the model lacks.
     """
 
     path: str = Field(default="", description="dotted model field path, e.g. 'deflection.natural_length_m'")
@@ -37,9 +38,16 @@ class _ParamBase(FrozenModel):
     nominal: float | None = Field(default=None, gt=0, description="scale the fields' base values by value/nominal")
     name: str = Field(default="", pattern=r"^[A-Za-z0-9_.-]*$", description="column name; default: last path part")
     label: str = Field(default="", description="axis label with unit for plots")
+    dummy: bool = Field(default=False, description="sampled and analysed, but sets no model field (see below)")
 
     @model_validator(mode="after")
     def _one_target(self) -> _ParamBase:
+        if self.dummy:
+            # A dummy parameter stands for a quantity the model does not have: its measures show the noise floor
+            # of the study, and a finding about it tests whether the model can reproduce that finding at all.
+            if self.path or self.paths or not self.name:
+                raise ValueError("a dummy parameter has a 'name' and no 'path' or 'paths'")
+            return self
         if bool(self.path) == bool(self.paths):
             raise ValueError("give exactly one of 'path' (one field) or 'paths' (several fields)")
         if self.paths and not self.name:
@@ -48,7 +56,9 @@ class _ParamBase(FrozenModel):
 
     @property
     def targets(self) -> tuple[str, ...]:
-        """The field path patterns this parameter sets."""
+        """The field path patterns this parameter sets (none for a dummy)."""
+        if self.dummy:
+            return ()
         return self.paths or (self.path,)
 
 
