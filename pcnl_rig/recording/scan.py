@@ -9,19 +9,18 @@ stopped.  Files written by other tools (unchunked messages, other compressions) 
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
-from typing import BinaryIO
 
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Attachment, Channel, Chunk, Footer, Metadata, Schema
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 _MSG_HEAD = struct.Struct("<HIQQ")
 _REC_HEAD = struct.Struct("<BQ")
 
@@ -97,49 +96,56 @@ def scan(path: str | Path) -> ScanResult:
     :raises McapError: the file is not an MCAP file at all (bad magic).
     :raises OSError: the file cannot be read.
     """
-    p = Path(path)
-    out = ScanResult(file_size=p.stat().st_size)
-    with open(p, "rb") as f:
-        _scan_stream(f, out)
+    data = Path(path).read_bytes()
+    out = ScanResult(file_size=len(data))
+    _scan_bytes(data, out)
     return out
 
 
-def _scan_stream(f: BinaryIO, out: ScanResult) -> None:
-    reader = StreamReader(f, emit_chunks=True, record_size_limit=out.file_size + 1)
-    records: Iterator[object] = reader.records
-    first = True
+#: Top-level records worth parsing; the rest (message and chunk indexes, statistics, summary offsets) are skipped.
+_READERS: dict[int, Callable[[ReadDataStream], object]] = {
+    Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read, Opcode.CHUNK: Chunk.read,
+    Opcode.METADATA: Metadata.read, Opcode.ATTACHMENT: Attachment.read, Opcode.FOOTER: Footer.read,
+}
+
+
+def _scan_bytes(data: bytes, out: ScanResult) -> None:
+    if data[:8] != MCAP_MAGIC:
+        raise McapError("not an MCAP file (bad magic)")
+    off, n = 8, len(data)
+    view = memoryview(data)
     while True:
+        if off + 9 > n:
+            out.stop_reason = f"file ends after {n} bytes without a footer"
+            break
+        op, length = _REC_HEAD.unpack_from(data, off)
+        body, end = off + 9, off + 9 + length
+        if end > n:
+            out.stop_reason = f"last record (opcode {op:#04x}) cut short at byte {n} of {end}"
+            break
         try:
-            rec = next(records)
-        except StopIteration:
+            if op == Opcode.MESSAGE:
+                cid, seq, log_time, pub_time = _MSG_HEAD.unpack_from(data, body)
+                out.messages.setdefault(cid, []).append((log_time, pub_time, seq, data[body + 22:end]))
+            elif op in _READERS:
+                rec = _READERS[op](ReadDataStream(BytesIO(view[body:end])))
+                if isinstance(rec, Chunk):
+                    _parse_chunk(_decompress(rec), out)
+                    out.chunks += 1
+                elif isinstance(rec, Schema):
+                    out.schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    out.channels[rec.id] = rec
+                elif isinstance(rec, Metadata):
+                    out.metadata.append(rec)
+                elif isinstance(rec, Attachment):
+                    out.attachments.append(rec)
+                elif isinstance(rec, Footer):
+                    out.complete = True
+                    out.bytes_read = end
+                    break
+        except Exception as err:  # a damaged record: keep everything before it
+            out.stop_reason = f"damaged record (opcode {op:#04x}) at byte {off}: {type(err).__name__}: {err}"
             break
-        except Exception as err:  # a truncated or damaged tail: keep what came before it
-            if first:
-                raise
-            out.stop_reason = f"{type(err).__name__} after {out.bytes_read} of {out.file_size} bytes"
-            break
-        first = False
-        out.bytes_read = f.tell()
-        if isinstance(rec, Chunk):
-            try:
-                _parse_chunk(_decompress(rec), out)
-            except Exception as err:
-                out.stop_reason = f"damaged chunk at about byte {out.bytes_read}: {err}"
-                break
-            out.chunks += 1
-        elif isinstance(rec, Schema):
-            out.schemas[rec.id] = rec
-        elif isinstance(rec, Channel):
-            out.channels[rec.id] = rec
-        elif isinstance(rec, Metadata):
-            out.metadata.append(rec)
-        elif isinstance(rec, Attachment):
-            out.attachments.append(rec)
-        elif isinstance(rec, Footer):
-            out.complete = True
-            break
-        elif isinstance(rec, Message):
-            out.messages.setdefault(rec.channel_id, []).append((rec.log_time, rec.publish_time, rec.sequence,
-                                                                 rec.data))
-    if not out.complete and not out.stop_reason:
-        out.stop_reason = f"file ends after {out.file_size} bytes without a footer"
+        off = end
+        out.bytes_read = off

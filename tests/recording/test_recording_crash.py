@@ -90,3 +90,26 @@ def test_rerun_recovers_the_crashed_file(crashed_file: tuple[Path, int, int]) ->
         if chunk.entity_path == t.FT300_WRENCH_RAW:
             rows += chunk.num_rows
     assert rows == expected
+
+
+def test_a_file_cut_anywhere_loads_a_prefix(tmp_path: Path) -> None:
+    from recording_helpers import record_run
+
+    full_path = tmp_path / "full.mcap"
+    record_run(full_path, seed=11, chunk_size=16 * 1024)  # small chunks: many cut points fall between them
+    full = load_run(full_path)
+    data = full_path.read_bytes()
+    recovered_any = False
+    for frac in np.linspace(0.05, 0.99, 23):
+        cut = tmp_path / f"cut_{frac:.2f}.mcap"
+        cut.write_bytes(data[: int(len(data) * frac)])
+        run = load_run(cut)
+        assert run.crashed and "linear scan" in run.recovery_note
+        for topic, df in run.topics.items():
+            want = full.topics[topic]
+            assert len(df) <= len(want)
+            assert df["log_time_ns"].tolist() == want["log_time_ns"].iloc[: len(df)].tolist()
+            if "force.z" in df.columns:
+                assert df["force.z"].tolist() == want["force.z"].iloc[: len(df)].tolist()
+        recovered_any = recovered_any or len(run.topics.get(t.FT300_WRENCH, [])) > 0
+    assert recovered_any

@@ -1,0 +1,153 @@
+"""Recording benchmark: throughput through the Recorder, writer CPU share at rig rates, bytes/minute, load time.
+
+Run: ``.venv/bin/python benchmarks/recording.py`` (``--quick`` for a shorter run).  Prints figures; asserts nothing.
+
+The rig: UR5 RTDE at 500 Hz (→ /ur/state + /ur/tcp_pose), FT300 at 100 Hz (→ raw + zeroed wrench), needle and
+model prediction at the FT300 rate.  Goal: ≥ 50 000 messages/s through the Recorder (50× the rig).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import random
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from pcnl_rig.recording import Recorder, load_run
+from pcnl_rig.records import Pose, RobotState, Wrench, WrenchSample
+from pcnl_rig.timebase import monotonic_ns
+
+
+class RigStream:
+    """Deterministic rig-like data: a needle pushed at 5 mm/s into gel, a force that rises with depth, noise."""
+
+    def __init__(self, ur_hz: float, ft_hz: float, seed: int = 1) -> None:
+        self.ur_dt_ns = int(1e9 / ur_hz)
+        self.ft_dt_ns = int(1e9 / ft_hz)
+        self.rnd = random.Random(seed)
+
+    def robot(self, t_ns: int) -> RobotState:
+        s = t_ns / 1e9
+        z = 0.30 - 0.005 * s
+        pose = Pose(0.40, 0.10, z, 0.0, math.pi, 0.0)
+        q = tuple(0.1 * j + 1e-4 * s for j in range(6))
+        return RobotState(t_mono_ns=t_ns, controller_time_s=1234.0 + s, tcp_pose=pose,
+                          tcp_speed=(0.0, 0.0, -0.005, 0.0, 0.0, 0.0), q=q, qd=(0.0, 0.0, 0.0, 0.0, 0.0, 1e-4),
+                          robot_mode=7, safety_mode=1, runtime_state=2, program_state=1)
+
+    def wrench(self, t_ns: int) -> tuple[WrenchSample, Wrench]:
+        s = t_ns / 1e9
+        g = self.rnd.gauss
+        w = Wrench(0.3 + g(0, 0.05), -0.2 + g(0, 0.05), 1.5 + 0.4 * s + g(0, 0.08), g(0, 0.002), g(0, 0.002),
+                   g(0, 0.001))
+        return WrenchSample(t_ns, w), w - Wrench(0.3, -0.2, 1.5)
+
+    def feed(self, rec: Recorder, t0_ns: int, duration_s: float) -> None:
+        """Feed ``duration_s`` of rig data with synthetic timestamps (as fast as possible)."""
+        t_ur, t_ft, end = t0_ns, t0_ns, t0_ns + int(duration_s * 1e9)
+        while t_ur < end or t_ft < end:
+            if t_ur <= t_ft:
+                rec.record_robot_state(self.robot(t_ur))
+                t_ur += self.ur_dt_ns
+            else:
+                sample, zeroed = self.wrench(t_ft)
+                rec.record_wrench(sample, zeroed)
+                depth = max(0.0, 5.0 * (t_ft - t0_ns) / 1e9 - 2.0)
+                rec.record_needle(t_ft, depth, 5.0, zeroed.fz)
+                rec.record_prediction(t_ft, depth_mm=depth, axial_force_n=0.4 * depth, friction_n=0.1 * depth)
+                t_ft += self.ft_dt_ns
+
+
+def bench_throughput(tmp: Path, n_items: int) -> None:
+    stream = RigStream(500, 100)
+    pre = [stream.wrench(i * 2_000_000) for i in range(n_items)]
+    path = tmp / "throughput.mcap"
+    rec = Recorder(path, run_start={"run_id": "bench"}, queue_size=n_items + 10)
+    t0 = time.perf_counter()
+    for sample, zeroed in pre:
+        rec.record_wrench(sample, zeroed)
+    t_enq = time.perf_counter() - t0
+    rec.stop("success", "benchmark")
+    rec.close()
+    t_all = time.perf_counter() - t0
+    written = sum(rec.stats.written.values())
+    print(f"throughput: {written} messages ({n_items} wrench samples → raw + zeroed) in {t_all:.2f} s "
+          f"= {written / t_all:,.0f} messages/s written through the Recorder (goal ≥ 50,000)")
+    print(f"  producer cost: {t_enq / n_items * 1e6:.2f} µs per record_wrench call (enqueue only); "
+          f"queue high-water {rec.stats.queue_high_water}, dropped {rec.stats.dropped_total}")
+
+
+def bench_realtime_cpu(tmp: Path, seconds: float) -> None:
+    stream = RigStream(500, 100)
+    path = tmp / "realtime.mcap"
+    rec = Recorder(path, run_start={"run_id": "rt"})
+    writer = next(th for th in threading.enumerate() if th.name.startswith("recorder:"))
+    assert writer.ident is not None
+    clock = time.pthread_getcpuclockid(writer.ident)
+    cpu0, wall0 = time.clock_gettime(clock), time.perf_counter()
+    start = monotonic_ns()
+    k_ur = k_ft = 0
+    end = start + int(seconds * 1e9)
+    while True:
+        now = monotonic_ns()
+        if now >= end:
+            break
+        while start + k_ur * stream.ur_dt_ns <= now:
+            rec.record_robot_state(stream.robot(start + k_ur * stream.ur_dt_ns))
+            k_ur += 1
+        while start + k_ft * stream.ft_dt_ns <= now:
+            t = start + k_ft * stream.ft_dt_ns
+            sample, zeroed = stream.wrench(t)
+            rec.record_wrench(sample, zeroed)
+            rec.record_needle(t, 0.0, 5.0, zeroed.fz)
+            rec.record_prediction(t, depth_mm=0.0, axial_force_n=0.0)
+            k_ft += 1
+        time.sleep(0.001)
+    cpu = time.clock_gettime(clock) - cpu0
+    wall = time.perf_counter() - wall0
+    rec.stop("success", "benchmark")
+    rec.close()
+    written = sum(rec.stats.written.values())
+    print(f"writer CPU at rig rates (UR 500 Hz + FT300 100 Hz, {written / wall:.0f} msg/s, {wall:.1f} s): "
+          f"{100 * cpu / wall:.2f} % of one core")
+
+
+def bench_size_and_load(tmp: Path, minutes: float) -> None:
+    stream = RigStream(500, 100)
+    path = tmp / "ten_minutes.mcap"
+    rec = Recorder(path, run_start={"run_id": "size"}, queue_size=10_000_000)
+    t0 = rec.clock.mono_anchor_ns
+    t_feed = time.perf_counter()
+    stream.feed(rec, t0, minutes * 60)
+    rec.stop("success", "benchmark")
+    rec.close()
+    t_feed = time.perf_counter() - t_feed
+    size = path.stat().st_size
+    msgs = sum(rec.stats.written.values())
+    print(f"file size: {minutes:g} min of rig data = {msgs:,} messages, {size / 1e6:.1f} MB "
+          f"→ {size / minutes / 1e6:.2f} MB per minute (zstd; {size / msgs:.1f} B/message); written in "
+          f"{t_feed:.1f} s")
+    t_load = time.perf_counter()
+    run = load_run(path)
+    t_load = time.perf_counter() - t_load
+    rows = sum(len(df) for df in run.topics.values())
+    print(f"load: {minutes:g}-minute run into pandas in {t_load:.2f} s ({rows:,} rows, "
+          f"{rows / t_load:,.0f} rows/s)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="smaller sizes (a 1-minute run, 2 s real time)")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        bench_throughput(tmp, 50_000 if args.quick else 200_000)
+        bench_realtime_cpu(tmp, 2.0 if args.quick else 10.0)
+        bench_size_and_load(tmp, 1.0 if args.quick else 10.0)
+
+
+if __name__ == "__main__":
+    main()
