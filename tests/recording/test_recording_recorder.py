@@ -172,3 +172,52 @@ def test_calls_after_close_are_counted_not_raised(tmp_path: Path) -> None:
     rec.log("info", "late")
     assert rec.stats.dropped == {t.FT300_WRENCH_RAW: 1, t.FT300_WRENCH: 1, t.LOG: 1}
     rec.close()  # idempotent
+
+
+def test_a_failing_disk_is_reported_not_hidden(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+    import os
+
+    from pcnl_rig.recording import recorder as recorder_module
+
+    path = tmp_path / "full_disk.mcap"
+    rec = Recorder(path, run_start={"run_id": "disk"})
+    rec.record_wrench(sample(0), None)
+    rec.sync()
+
+    def no_space(fd: int) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(recorder_module.os, "fsync", no_space)
+    with pytest.raises(RecordingError, match="No space left"):
+        rec.sync()
+    with pytest.raises(RecordingError, match="failed"):
+        rec.phase("retract")
+    rec.record_wrench(sample(1), None)
+    assert rec.stats.dropped[t.FT300_WRENCH_RAW] == 1 and "No space left" in rec.stats.error
+    with pytest.raises(RecordingError, match="linear scan"):
+        rec.close()
+    monkeypatch.undo()
+    run = load_run(path)
+    assert run.crashed and run[t.FT300_WRENCH_RAW]["force.x"].tolist() == [0.0]
+
+
+def test_inspect_finds_a_gap_in_a_stream(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from pcnl_rig.cli import main as cli_main
+
+    path = tmp_path / "gap.mcap"
+    with Recorder(path, run_start={}) as rec:
+        t0 = rec.clock.mono_anchor_ns
+        for i in range(1000):
+            late = 400_000_000 if i >= 600 else 0  # the sensor went quiet for 0.4 s after sample 600
+            rec.record_wrench(WrenchSample(t0 + i * 2_000_000 + late, Wrench()), None)
+        rec.stop("success", "")
+    assert cli_main(["inspect", str(path), "--json"]) == 0
+    topics = {tp["topic"]: tp for tp in json.loads(capsys.readouterr().out)["topics"]}
+    gaps = topics[t.FT300_WRENCH_RAW]["gaps"]
+    assert len(gaps) == 1
+    start_s, length_s = gaps[0]
+    assert abs(start_s - 599 * 0.002) < 1e-6 and abs(length_s - 0.402) < 1e-6
+    assert topics[t.FT300_WRENCH_RAW]["expected_count"] == 1000
