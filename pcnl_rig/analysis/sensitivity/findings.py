@@ -45,20 +45,8 @@ def _outputs_of(f: Finding, spec: StudySpec) -> tuple[str, ...]:
 def check_finding(f: Finding, spec: StudySpec, measures: pd.DataFrame, outputs: pd.DataFrame) -> FindingCheck:
     """The computed verdict on one finding."""
     outs = _outputs_of(f, spec)
-    if f.kind == "output_range":
-        assert f.low is not None and f.high is not None
-        parts: list[str] = []
-        in_range: list[bool] = []
-        for o in outs:
-            y = outputs[o].to_numpy(dtype=float)
-            y = y[np.isfinite(y)]
-            if y.size == 0:
-                return FindingCheck(f, "inconclusive", f"{o}: no finite values")
-            q05, q50, q95 = np.quantile(y, [0.05, 0.5, 0.95])
-            parts.append(f"{o}: median {q50:.3g}, 5–95 % [{q05:.3g}, {q95:.3g}]")
-            in_range.append(bool(f.low <= q05 and q95 <= f.high))
-        expected = f"expected within [{f.low:g}, {f.high:g}]"
-        return FindingCheck(f, "agrees" if all(in_range) else "disagrees", "; ".join(parts) + f" ({expected})")
+    if f.kind in ("output_range", "output_max"):
+        return _check_output(f, outs, outputs)
     measure = "pearson" if f.kind == "linear" else f.measure
     sym = _MEASURE_SYMBOL[measure]
     values = {o: _value(measures, o, f.parameter, measure) for o in outs}
@@ -88,6 +76,27 @@ def check_finding(f: Finding, spec: StudySpec, measures: pd.DataFrame, outputs: 
         ok_all = ok_all and top_par == f.parameter
         notes.append(f"{o}: largest |{sym}| is {top_par} ({top_val:+.2f})")
     return FindingCheck(f, "agrees" if ok_all else "disagrees", "; ".join(notes))
+
+
+def _check_output(f: Finding, outs: tuple[str, ...], outputs: pd.DataFrame) -> FindingCheck:
+    assert f.low is not None and f.high is not None
+    parts: list[str] = []
+    ok: list[bool] = []
+    for o in outs:
+        y = outputs[o].to_numpy(dtype=float)
+        y = y[np.isfinite(y)]
+        if y.size == 0:
+            return FindingCheck(f, "inconclusive", f"{o}: no finite values")
+        q05, q50, q95 = np.quantile(y, [0.05, 0.5, 0.95])
+        if f.kind == "output_range":
+            parts.append(f"{o}: median {q50:.3g}, 5–95 % [{q05:.3g}, {q95:.3g}]")
+            ok.append(bool(f.low <= q05 and q95 <= f.high))
+        else:
+            parts.append(f"{o}: largest {y.max():.3g} (median {q50:.3g})")
+            ok.append(bool(f.low <= y.max() <= f.high))
+    what = "5–95 % range" if f.kind == "output_range" else "largest value"
+    return FindingCheck(f, "agrees" if all(ok) else "disagrees",
+                        "; ".join(parts) + f" ({what} expected within [{f.low:g}, {f.high:g}])")
 
 
 def check_findings(spec: StudySpec, measures: pd.DataFrame, outputs: pd.DataFrame) -> list[FindingCheck]:

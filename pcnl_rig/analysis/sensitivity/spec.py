@@ -165,11 +165,12 @@ class Finding(FrozenModel):
     ``sign`` — the measure has the given sign and ``|measure| ≥ threshold``;
     ``linear`` — Pearson ≥ threshold in magnitude with the given sign (a near-linear relation);
     ``dominant`` — the parameter has the largest ``|measure|`` of all parameters for each listed output;
-    ``output_range`` — the output's 5–95 % range lies within ``[low, high]``.
+    ``output_range`` — the output's 5–95 % range lies within ``[low, high]``;
+    ``output_max`` — the output's largest value lies within ``[low, high]`` (for "grows by up to …").
     """
 
     text: str = Field(min_length=1, description="the finding as the thesis states it")
-    kind: Literal["negligible", "sign", "linear", "dominant", "output_range"]
+    kind: Literal["negligible", "sign", "linear", "dominant", "output_range", "output_max"]
     parameter: str = ""
     outputs: tuple[str, ...] = ()
     measure: Measure = "prcc"
@@ -180,10 +181,11 @@ class Finding(FrozenModel):
 
     @model_validator(mode="after")
     def _complete(self) -> Finding:
-        if self.kind != "output_range" and not self.parameter:
+        about_output = self.kind in ("output_range", "output_max")
+        if not about_output and not self.parameter:
             raise ValueError(f"a '{self.kind}' finding needs 'parameter'")
-        if self.kind == "output_range" and (self.low is None or self.high is None or not self.outputs):
-            raise ValueError("an 'output_range' finding needs 'outputs', 'low' and 'high'")
+        if about_output and (self.low is None or self.high is None or not self.outputs):
+            raise ValueError(f"an '{self.kind}' finding needs 'outputs', 'low' and 'high'")
         return self
 
 
