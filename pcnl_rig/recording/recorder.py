@@ -10,6 +10,7 @@ records are never dropped (they are rare, and they explain the run).
 
 from __future__ import annotations
 
+import atexit
 import logging
 import os
 import platform
@@ -17,6 +18,7 @@ import socket
 import sys
 import threading
 import uuid
+import weakref
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -47,6 +49,10 @@ _DATA_TOPICS = {"robot": (t.UR_STATE, t.UR_TCP_POSE), "wrench": (t.FT300_WRENCH_
 _CLOSE_TIMEOUT_S = 120.0
 #: The writer polls the queue this often when idle (producers never signal, to stay cheap).
 _IDLE_POLL_S = 0.01
+
+
+#: Recorders not yet closed, so a process that exits without closing one still finishes its file.
+_OPEN_RECORDERS: weakref.WeakSet[Recorder] = weakref.WeakSet()
 
 
 class RecordingError(RigError):
@@ -141,6 +147,7 @@ class Recorder:
             self._start_view(view)
         self._thread = threading.Thread(target=self._run, name=f"recorder:{self.path.name}", daemon=True)
         self._thread.start()
+        _OPEN_RECORDERS.add(self)
 
     # ----------------------------------------------------------------- opening
     def _complete_run_start(self, given: Mapping[str, object]) -> dict[str, object]:
@@ -454,6 +461,7 @@ class Recorder:
         self._wake.set()
         self._thread.join(_CLOSE_TIMEOUT_S)
         self._closed = True
+        _OPEN_RECORDERS.discard(self)
         errors: list[str] = []
         if self._thread.is_alive():
             errors.append(f"writer still busy after {_CLOSE_TIMEOUT_S:.0f} s ({len(self._queue)} items queued)")
@@ -517,6 +525,17 @@ class _RecorderLogHandler(logging.Handler):
             self._recorder.log(record.levelno, message, record.name, file=record.pathname, line=record.lineno)
         except Exception:
             self.handleError(record)
+
+
+@atexit.register
+def _close_open_recorders() -> None:
+    """At interpreter exit, finish any recording left open (run_stop "fail"), instead of leaving a crashed file."""
+    for rec in list(_OPEN_RECORDERS):
+        try:
+            rec.stop("fail", "process exited without closing the recorder")
+            rec.close()
+        except Exception as err:
+            log.error("could not finish recording %s at exit: %s", rec.path, err)
 
 
 def _software_versions() -> dict[str, str]:

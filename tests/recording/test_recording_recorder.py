@@ -221,3 +221,19 @@ def test_inspect_finds_a_gap_in_a_stream(tmp_path: Path, capsys: pytest.CaptureF
     start_s, length_s = gaps[0]
     assert abs(start_s - 599 * 0.002) < 1e-6 and abs(length_s - 0.402) < 1e-6
     assert topics[t.FT300_WRENCH_RAW]["expected_count"] == 1000
+
+
+def test_a_process_that_forgets_to_close_still_finishes_the_file(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    path = tmp_path / "forgot.mcap"
+    script = ("import sys\nfrom pcnl_rig.recording import Recorder\nfrom pcnl_rig.records import Wrench, WrenchSample\n"
+              "rec = Recorder(sys.argv[1], run_start={})\n"
+              "for i in range(100):\n    rec.record_wrench(WrenchSample(i, Wrench(fx=float(i))), None)\n")
+    subprocess.run([sys.executable, "-c", script, str(path)], check=True, timeout=120,
+                   env={**__import__("os").environ, "PYTHONPATH": str(Path(__file__).parents[2])})
+    run = load_run(path)
+    assert not run.crashed and run.status == "fail"
+    assert run.metadata[t.RUN_STOP]["reason"] == "process exited without closing the recorder"
+    assert len(run[t.FT300_WRENCH_RAW]) == 100
