@@ -120,7 +120,7 @@ def _print_tables(result: StudyResult, files: dict[str, Any]) -> None:
     for out_name in result.spec.outputs:
         matrix = measure_matrix(result.measures, out_name)
         table = Table(title=f"{result.spec.name}: {out_name}", title_justify="left")
-        table.add_column("parameter")
+        table.add_column("parameter", no_wrap=True)
         for m in matrix.columns:
             table.add_column(str(m).upper(), justify="right")
         for par, row in matrix.iterrows():

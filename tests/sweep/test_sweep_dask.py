@@ -48,3 +48,19 @@ def test_unreachable_scheduler_names_the_address() -> None:
     address = f"tcp://127.0.0.1:{port}"
     with pytest.raises(RigConnectionError, match=address), dask_client(address, timeout_s=2.0):
         pass
+
+
+@pytest.mark.timeout(180)
+def test_model_study_on_dask_matches_local(scheduler_address: str) -> None:
+    from pathlib import Path
+
+    from pcnl_rig.analysis.sensitivity import load_spec
+
+    spec = load_spec(Path(__file__).resolve().parents[2] / "sweeps" / "grid.toml").with_overrides(
+        samples=40, chunk_size=9, seed=77)
+    local = run_study(spec)
+    with dask_client(scheduler_address) as client:
+        remote = run_study(spec, client=client)
+    pd.testing.assert_frame_equal(local.samples, remote.samples)
+    pd.testing.assert_frame_equal(local.outputs, remote.outputs)
+    pd.testing.assert_frame_equal(local.measures, remote.measures)

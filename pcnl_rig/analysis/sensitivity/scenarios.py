@@ -87,7 +87,7 @@ def _load_callable(ref: str) -> BatchFunction:
 
 def _base_values(base: Any) -> dict[str, float]:
     """Every batch-varying field of the base parameters, by dotted path."""
-    from pcnl_rig.model.batch import stack_params
+    from pcnl_rig.model import stack_params
 
     return {path: float(arr[0]) for path, arr in stack_params([base]).values.items()}
 
