@@ -3,14 +3,82 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from pcnl_rig.commands import not_built
+#: Columns of the printed table (key in TrialComparison.summary(), header).
+_COLUMNS = (
+    ("trial", "trial"), ("speed_mm_s", "v mm/s"), ("max_depth_mm", "depth mm"),
+    ("measured_peak_force_n", "peak meas N"), ("predicted_peak_force_n", "peak pred N"),
+    ("diff_peak_force_n", "Δpeak N"), ("measured_peak_depth_mm", "@ mm"), ("measured_n_punctures", "punct."),
+    ("measured_first_puncture_force_n", "1st punct N"), ("measured_steady_slope_n_per_mm", "slope meas N/mm"),
+    ("predicted_steady_slope_n_per_mm", "slope pred N/mm"), ("rmse_n", "RMSE N"), ("correlation", "r"),
+)
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    from pcnl_rig.analysis.cli_support import CSV_HELP, add_run_options
+
     p = sub.add_parser(
         "compare",
         help="compare measured forces of runs with the model",
-        description="compare measured forces of runs with the model.",
+        description="Compare the measured axial force of one run or a series with the needle–tissue model: segment "
+                    "the phases, then per trial the peak force and its depth, the punctures, the steady-phase slope "
+                    "(friction per unit length), RMSE and correlation, and the differences. Prints a table (or "
+                    "JSON) and writes a self-contained HTML report with PNG plots. " + CSV_HELP,
     )
-    not_built(p, "pcnl-rig compare", 8)
+    p.add_argument("runs", nargs="+", type=Path, metavar="RUN", help="recordings (.mcap) or CSV files")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--params", type=Path, metavar="P.toml",
+                     help="model parameter set (e.g. the output of 'pcnl-rig fit'); default: the run's recorded "
+                          "/model/prediction if it has one, else the gel10 preset")
+    src.add_argument("--preset", metavar="NAME", help="a named model parameter set (thesis, gel10, kidney)")
+    p.add_argument("--no-align", action="store_true",
+                   help="use the run's depth as is (registered to the surface) instead of moving the model's surface "
+                        "to the detected contact")
+    p.add_argument("--json", action="store_true", help="print the per-trial figures as JSON")
+    p.add_argument("--out", type=Path, default=Path("compare-report"), metavar="DIR",
+                   help="directory of the HTML report and PNGs (default: %(default)s)")
+    p.add_argument("--no-report", action="store_true", help="do not write the report")
+    add_run_options(p)
+    p.set_defaults(func=run_compare)
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    from pcnl_rig.analysis.cli_support import load_runs, print_json, print_table, segment_options
+    from pcnl_rig.analysis.compare import compare_run, series_summary
+    from pcnl_rig.analysis.predict import ModelPredictor, Predictor, RecordedPredictor
+    from pcnl_rig.analysis.report import write_report
+    from pcnl_rig.model import load_params, preset
+
+    options = segment_options(args)
+    runs = load_runs(args.runs, args)
+    notes: list[str] = []
+    trials = []
+    for run in runs:
+        predictor: Predictor
+        if args.params is not None:
+            predictor = ModelPredictor(load_params(args.params), align_contact=not args.no_align,
+                                       label=f"model ({args.params.name})")
+        elif args.preset is not None:
+            predictor = ModelPredictor(preset(args.preset), align_contact=not args.no_align,
+                                       label=f"model ({args.preset})")
+        elif "/model/prediction" in run.topics and not run.topics["/model/prediction"].empty:
+            predictor = RecordedPredictor(run.topics["/model/prediction"])
+        else:
+            predictor = ModelPredictor(preset("gel10"), align_contact=not args.no_align, label="model (gel10)")
+            if not notes:
+                notes.append("no --params given and no recorded prediction: compared with the gel10 preset")
+        trials.append(compare_run(run, predictor, options))
+    report = None
+    if not args.no_report:
+        report = write_report(trials, args.out, title=f"Measured vs model: {len(trials)} trial(s)", notes=notes)
+    if args.json:
+        print_json({"trials": [t.summary() for t in trials], "summary": series_summary(trials),
+                    "report": str(report) if report else None, "notes": notes})
+        return 0
+    print_table("measured vs predicted", [t.summary() for t in trials], _COLUMNS)
+    for n in notes:
+        print(f"note: {n}")
+    if report is not None:
+        print(f"report: {report}")
+    return 0

@@ -1,0 +1,94 @@
+"""Options and helpers shared by ``pcnl-rig compare`` and ``pcnl-rig fit``: loading runs (MCAP or CSV), choosing the
+model parameter set, the segmentation thresholds and printing tables."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from pcnl_rig.analysis.csv_import import CsvMapping, load_any
+from pcnl_rig.analysis.phases import SegmentOptions
+from pcnl_rig.analysis.trace import NeedleTrace, RunLike, trace_from_run
+from pcnl_rig.errors import ConfigError
+
+#: Files whose names end like this are read as CSV; anything else as an MCAP recording.
+CSV_HELP = ("RUN is an .mcap recording or a CSV of time, displacement and force (.csv, .csv.gz); "
+            "choose CSV columns with --csv-columns and their units with --units.")
+
+
+def add_run_options(p: argparse.ArgumentParser) -> None:
+    """CSV mapping and segmentation options."""
+    g = p.add_argument_group("CSV import")
+    g.add_argument("--csv-columns", metavar="TIME,DISP,FORCE",
+                   help="CSV column names of time, displacement and force (default: time_s,displacement_mm,force_N)")
+    g.add_argument("--units", metavar="T,D,F",
+                   help="units of those columns (time s|ms|us|ns|min; displacement mm|m|cm|um|in; force "
+                        "N|mN|kN|lbf|gf; default: s,mm,N)")
+    g.add_argument("--force-sign", type=float, default=1.0, choices=(1.0, -1.0),
+                   help="-1 if the CSV's force is negative while inserting")
+    s = p.add_argument_group("segmentation")
+    s.add_argument("--contact-threshold", type=float, default=SegmentOptions.contact_threshold_n, metavar="N",
+                   help="force rise that counts as contact (default %(default)s N; at least 6 σ of the noise)")
+    s.add_argument("--puncture-drop", type=float, default=SegmentOptions.puncture_drop_n, metavar="N",
+                   help="force drop that counts as a puncture (default %(default)s N; at least 6 σ of the noise)")
+    s.add_argument("--puncture-window", type=float, default=SegmentOptions.puncture_window_mm, metavar="MM",
+                   help="the drop must happen within this much travel (default %(default)s mm)")
+
+
+def segment_options(args: argparse.Namespace) -> SegmentOptions:
+    """:raises ConfigError: for a non-positive threshold."""
+    for name in ("contact_threshold", "puncture_drop", "puncture_window"):
+        v = getattr(args, name)
+        if not (isinstance(v, float) and math.isfinite(v) and v > 0):
+            raise ConfigError(f"--{name.replace('_', '-')} = {v!r}: must be a positive number")
+    return SegmentOptions(contact_threshold_n=args.contact_threshold, puncture_drop_n=args.puncture_drop,
+                          puncture_window_mm=args.puncture_window)
+
+
+def load_runs(paths: Sequence[Path], args: argparse.Namespace) -> list[RunLike]:
+    """Load every RUN (MCAP or CSV) given on the command line."""
+    mapping = CsvMapping.from_cli(args.csv_columns, args.units, args.force_sign)
+    return [load_any(p, mapping) for p in paths]
+
+
+def traces(runs: Sequence[RunLike]) -> list[NeedleTrace]:
+    return [trace_from_run(r) for r in runs]
+
+
+def print_json(obj: Any) -> None:
+    sys.stdout.write(json.dumps(obj, indent=2, default=_default, allow_nan=False) + "\n")
+
+
+def _default(o: Any) -> Any:
+    if hasattr(o, "item"):
+        return o.item()
+    return str(o)
+
+
+def print_table(title: str, rows: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str]]) -> None:
+    """A rich table on stdout (wide when piped so nothing is cut)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(width=None if sys.stdout.isatty() else 200)
+    table = Table(title=title, show_header=True, header_style="bold")
+    for i, (_, head) in enumerate(columns):
+        table.add_column(head, justify="left" if i == 0 else "right")
+    for r in rows:
+        table.add_row(*[_cell(r.get(k)) for k, _ in columns])
+    console.print(table)
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return "–" if not math.isfinite(v) else f"{v:.4g}"
+    return str(v)

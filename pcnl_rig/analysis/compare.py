@@ -1,0 +1,213 @@
+"""Compare measured with predicted force, per trial: peaks, punctures, steady-phase slope, RMSE, correlation.
+
+``compare_run(run, predictor)`` segments the measured insertion, predicts the force at every sample (aligned on time
+and depth, see :mod:`pcnl_rig.analysis.predict`) and reduces both to the same figures, with their differences
+(predicted − measured).  ``compare_runs`` does it for a series.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pcnl_rig.analysis.phases import Phase, PunctureEvent, Segmentation, SegmentOptions, find_punctures, segment
+from pcnl_rig.analysis.predict import Predictor
+from pcnl_rig.analysis.trace import NeedleTrace, RunLike, trace_from_run
+
+
+@dataclass(frozen=True)
+class ForceFigures:
+    """The figures of one force curve (measured or predicted) over one trial."""
+
+    peak_force_n: float
+    peak_depth_mm: float
+    first_puncture_force_n: float
+    first_puncture_depth_mm: float
+    n_punctures: int
+    steady_slope_n_per_mm: float
+    steady_slope_stderr: float
+    retraction_peak_n: float  # most negative force while retracting
+
+
+@dataclass(frozen=True)
+class TrialComparison:
+    """One trial: the measured and predicted figures, their differences and the agreement of the curves."""
+
+    name: str
+    trace: NeedleTrace
+    seg: Segmentation
+    predicted: np.ndarray
+    predictor: str
+    measured_figures: ForceFigures
+    predicted_figures: ForceFigures
+    rmse_n: float
+    rmse_insertion_n: float
+    rmse_retraction_n: float
+    correlation: float
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def speed_mm_s(self) -> float:
+        return self.seg.speed_mm_s
+
+    @property
+    def max_depth_mm(self) -> float:
+        """Deepest tip position below the detected contact."""
+        return float(self.trace.depth_mm[self.seg.insertion_end_index] - self.seg.contact_depth_mm)
+
+    @property
+    def punctures(self) -> tuple[PunctureEvent, ...]:
+        return self.seg.punctures
+
+    def differences(self) -> dict[str, float]:
+        """Predicted − measured for every figure."""
+        m, p = self.measured_figures, self.predicted_figures
+        keys = ("peak_force_n", "peak_depth_mm", "first_puncture_force_n", "first_puncture_depth_mm",
+                "steady_slope_n_per_mm", "retraction_peak_n")
+        return {k: float(getattr(p, k) - getattr(m, k)) for k in keys}
+
+    def summary(self) -> dict[str, Any]:
+        """One flat row (JSON-ready: NaN becomes None) for tables, CSV and ``--json``."""
+        row: dict[str, Any] = {"trial": self.name, "predictor": self.predictor, "speed_mm_s": self.speed_mm_s,
+                               "max_depth_mm": self.max_depth_mm, "contact_depth_mm": self.seg.contact_depth_mm}
+        for prefix, figs in (("measured", self.measured_figures), ("predicted", self.predicted_figures)):
+            for k, v in figs.__dict__.items():
+                row[f"{prefix}_{k}"] = v
+        for k, v in self.differences().items():
+            row[f"diff_{k}"] = v
+        row.update(rmse_n=self.rmse_n, rmse_insertion_n=self.rmse_insertion_n,
+                   rmse_retraction_n=self.rmse_retraction_n, correlation=self.correlation)
+        row["punctures"] = [{"depth_mm": p.depth_mm, "force_n": p.force_n, "drop_n": p.drop_n, "t_s": p.t_s}
+                            for p in self.punctures]
+        return {k: _clean(v) for k, v in row.items()}
+
+
+def _clean(v: Any) -> Any:
+    if isinstance(v, float | np.floating):
+        return None if not math.isfinite(float(v)) else float(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+def _slope(depth: np.ndarray, force: np.ndarray) -> tuple[float, float]:
+    ok = np.isfinite(force)
+    x, y = depth[ok], force[ok]
+    if x.size < 10 or np.ptp(x) <= 0:
+        return float("nan"), float("nan")
+    a = np.column_stack([np.ones_like(x), x])
+    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+    r = y - a @ coef
+    s2 = float(r @ r) / max(1, x.size - 2)
+    cov = s2 * np.linalg.inv(a.T @ a)
+    return float(coef[1]), float(np.sqrt(cov[1, 1]))
+
+
+def force_figures(trace: NeedleTrace, seg: Segmentation, force: np.ndarray, punctures: Sequence[PunctureEvent],
+                  contact_depth_mm: float) -> ForceFigures:
+    """Reduce one force curve over ``trace`` to its figures (depths below the detected contact)."""
+    ins = seg.insertion_mask & np.isfinite(force)
+    nan = float("nan")
+    if ins.any():
+        idx = np.flatnonzero(ins)
+        k = idx[int(np.argmax(force[idx]))]
+        peak, peak_depth = float(force[k]), float(trace.depth_mm[k] - contact_depth_mm)
+    else:
+        peak = peak_depth = nan
+    first = punctures[0] if punctures else None
+    slope, slope_se = _slope(trace.depth_mm[seg.mask(Phase.ADVANCE)], force[seg.mask(Phase.ADVANCE)])
+    retr = seg.mask(Phase.RETRACTION) & np.isfinite(force)
+    return ForceFigures(
+        peak_force_n=peak, peak_depth_mm=peak_depth,
+        first_puncture_force_n=first.force_n if first else nan,
+        first_puncture_depth_mm=(first.depth_mm - contact_depth_mm) if first else nan,
+        n_punctures=len(punctures), steady_slope_n_per_mm=slope, steady_slope_stderr=slope_se,
+        retraction_peak_n=float(force[retr].min()) if retr.any() else nan)
+
+
+def _ffill(x: np.ndarray) -> np.ndarray:
+    """NaN replaced by the last finite value before it (0 at the start)."""
+    ok = np.isfinite(x)
+    idx = np.where(ok, np.arange(x.size), 0)
+    np.maximum.accumulate(idx, out=idx)
+    out = np.where(ok, x, x[idx])
+    return np.nan_to_num(out)
+
+
+def _rmse(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
+    m = mask & np.isfinite(a) & np.isfinite(b)
+    return float(np.sqrt(np.mean((a[m] - b[m]) ** 2))) if m.sum() else float("nan")
+
+
+def compare_trace(trace: NeedleTrace, predictor: Predictor, options: SegmentOptions | None = None,
+                  metadata: dict[str, Any] | None = None) -> TrialComparison:
+    """Compare one measured trace with ``predictor``."""
+    opt = options or SegmentOptions()
+    seg = segment(trace, opt)
+    pred = np.asarray(predictor(trace, seg), dtype=float)
+    window = max(2, round(opt.puncture_window_mm / max(seg.speed_mm_s / trace.sample_rate_hz, 1e-9)))
+    pred_punct = find_punctures(_ffill(pred), trace.depth_mm, trace.t_s, seg.contact_index,
+                                seg.insertion_end_index + 1, opt.puncture_drop_n, window)
+    measured = force_figures(trace, seg, trace.force_n, seg.punctures, seg.contact_depth_mm)
+    predicted = force_figures(trace, seg, pred, pred_punct, seg.contact_depth_mm)
+    scored = seg.insertion_mask | seg.mask(Phase.RETRACTION)
+    both = scored & np.isfinite(pred)
+    corr = float(np.corrcoef(trace.force_n[both], pred[both])[0, 1]) if both.sum() > 2 and \
+        np.std(pred[both]) > 0 else float("nan")
+    return TrialComparison(
+        name=trace.name, trace=trace, seg=seg, predicted=pred, predictor=getattr(predictor, "label", "prediction"),
+        measured_figures=measured, predicted_figures=predicted,
+        rmse_n=_rmse(trace.force_n, pred, scored), rmse_insertion_n=_rmse(trace.force_n, pred, seg.insertion_mask),
+        rmse_retraction_n=_rmse(trace.force_n, pred, seg.mask(Phase.RETRACTION)), correlation=corr,
+        metadata=dict(metadata or {}))
+
+
+def run_metadata(run: RunLike) -> dict[str, Any]:
+    """The run's ``run_start`` / ``run_stop`` records and status, flattened for the report."""
+    meta: dict[str, Any] = {}
+    for rec in ("run_start", "run_stop"):
+        for k, v in (run.metadata.get(rec) or {}).items():
+            meta[f"{rec}.{k}"] = v
+    status = getattr(run, "status", None)
+    if status is not None:
+        meta["status"] = status
+    path = getattr(run, "path", None)
+    if path is not None:
+        meta["path"] = str(path)
+    return meta
+
+
+def compare_run(run: RunLike, predictor: Predictor, options: SegmentOptions | None = None) -> TrialComparison:
+    """Compare the ``/needle`` force of ``run`` (an MCAP run or an imported CSV) with ``predictor``."""
+    return compare_trace(trace_from_run(run), predictor, options, run_metadata(run))
+
+
+def compare_runs(runs: Sequence[RunLike], predictor: Predictor,
+                 options: SegmentOptions | None = None) -> list[TrialComparison]:
+    """:func:`compare_run` for each run of a series."""
+    return [compare_run(r, predictor, options) for r in runs]
+
+
+def series_summary(trials: Sequence[TrialComparison]) -> dict[str, Any]:
+    """Mean, SD and range of the per-trial agreement over a series (JSON-ready)."""
+    out: dict[str, Any] = {"trials": len(trials)}
+    for key in ("rmse_n", "correlation"):
+        vals = np.array([getattr(t, key) for t in trials], dtype=float)
+        out[key] = _stats(vals)
+    for key in ("peak_force_n", "steady_slope_n_per_mm"):
+        vals = np.array([t.differences()[key] for t in trials], dtype=float)
+        out[f"diff_{key}"] = _stats(vals)
+        out[f"abs_diff_{key}"] = _stats(np.abs(vals))
+    return out
+
+
+def _stats(v: np.ndarray) -> dict[str, Any]:
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"mean": None, "sd": None, "min": None, "max": None}
+    return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if v.size > 1 else None, "min": float(v.min()),
+            "max": float(v.max())}

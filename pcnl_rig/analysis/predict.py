@@ -1,0 +1,91 @@
+"""Where a predicted force comes from: the model driven along the measured trajectory, a recorded live prediction,
+or the fitted Okamura-type structure.  Each gives the force at every sample of a measured trace.
+
+Driving the model with the *measured* tip trajectory (shifted so the detected contact is the model's surface) aligns
+measured and predicted force on time and on depth at once, whatever the speed profile, dwell or retraction was.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import pandas as pd
+
+from pcnl_rig.analysis.okamura import OkamuraParams, predict_force
+from pcnl_rig.analysis.phases import Segmentation
+from pcnl_rig.analysis.trace import NeedleTrace
+from pcnl_rig.errors import RigError
+from pcnl_rig.model.params import ModelParams
+
+#: The model is stepped on a uniform grid of at most this many steps (1 kHz data is thinned for speed).
+MAX_MODEL_STEPS = 40_000
+
+
+class Predictor(Protocol):
+    """Predicted axial force (N) at every sample of ``trace``; NaN where the predictor says nothing."""
+
+    @property
+    def label(self) -> str: ...
+
+    def __call__(self, trace: NeedleTrace, seg: Segmentation) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class ModelPredictor:
+    """The lumped-parameter model, driven along the measured trajectory.
+
+    :param align_contact: shift depth so the detected contact is the model's surface (depth 0).  Right for imported
+        data, whose displacement has an arbitrary origin; for a rig run whose depth is registered to the surface the
+        shift is only the detection lag (threshold / stiffness) and can be turned off.
+    """
+
+    params: ModelParams
+    align_contact: bool = True
+    label: str = "model"
+
+    def __call__(self, trace: NeedleTrace, seg: Segmentation) -> np.ndarray:
+        from pcnl_rig.model.insertion import MotionProfile, run_profile
+
+        offset = seg.contact_depth_mm if self.align_contact else 0.0
+        t0, t1 = float(trace.t_s[0]), float(trace.t_s[-1])
+        dt = max(float(np.median(np.diff(trace.t_s))), (t1 - t0) / MAX_MODEL_STEPS)
+        grid = np.arange(t0, t1 + 0.5 * dt, dt)
+        depth = np.interp(grid, trace.t_s, trace.depth_mm) - offset
+        # The trace's velocity is a difference over 50 ms: a sample-to-sample derivative of quantised or jittery
+        # displacement would flip the model's Karnopp friction in and out of its stick band near standstill.
+        vel = np.interp(grid, trace.t_s, trace.velocity_mm_s)
+        profile = MotionProfile(t_s=grid - t0, depth_m=depth * 1e-3, velocity_m_s=vel * 1e-3)
+        res = run_profile(self.params, profile)
+        return np.interp(trace.t_s, grid, res.axial_force_n[0])
+
+
+@dataclass(frozen=True)
+class OkamuraPredictor:
+    """The fitted Okamura-type structure (no prediction while standing still in tissue)."""
+
+    params: OkamuraParams
+    label: str = "fitted structure"
+
+    def __call__(self, trace: NeedleTrace, seg: Segmentation) -> np.ndarray:
+        return predict_force(self.params, trace, seg.contact_depth_mm, seg.speed_mm_s) + seg.baseline_n
+
+
+@dataclass(frozen=True)
+class RecordedPredictor:
+    """The model prediction recorded live on ``/model/prediction``, aligned on time."""
+
+    frame: pd.DataFrame
+    label: str = "recorded prediction"
+
+    def __call__(self, trace: NeedleTrace, seg: Segmentation) -> np.ndarray:
+        if "axial_force_n" not in self.frame.columns or self.frame.empty:
+            raise RigError("the /model/prediction topic has no axial_force_n samples")
+        f = self.frame.sort_index()
+        t = np.asarray(f.index, dtype=float)
+        y = f["axial_force_n"].to_numpy(dtype=float)
+        out = np.interp(trace.t_s, t, y)
+        # No extrapolation beyond the recorded prediction.
+        out[(trace.t_s < t[0]) | (trace.t_s > t[-1])] = np.nan
+        return out
