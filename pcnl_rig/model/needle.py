@@ -107,7 +107,7 @@ class LateralChain:
         self.j_att = self.mat.jacobian(self.s_att)
         self.j_tip = self.mat.jacobian(self.length)
         self._attached = np.zeros(batch.size, dtype=bool)
-        self._ainv = self._inverse(self._attached)
+        self._set_system(self._attached)
         b, n = batch.size, self.mat.n
         self.theta = np.zeros((b, n))
         self.omega = np.zeros((b, n))
@@ -120,6 +120,23 @@ class LateralChain:
         spring = on * (h * self.cd + h * h * self.kd)[:, None, None] * jj
         a = mat.mass + h * mat.damping + h * h * mat.stiffness + spring
         return np.linalg.inv(a)
+
+    def _set_system(self, attached: np.ndarray) -> None:
+        """Precompute ω⁺ = P·ω + Q·θ + r·f for the current attachment (f: the explicit force at the attachment)."""
+        self._ainv = self._inverse(attached)
+        self._p = self._ainv @ self.mat.mass
+        self._q = -self.h * (self._ainv @ self.mat.stiffness)
+        self._r = self.h * np.einsum("bij,bj->bi", self._ainv, self.j_att)
+
+    def linear_system(self, attached: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(Φ, Γ) of the first set for z = [θ; ω]: z⁺ = Φ·z + Γ·f — the scalar fast path of one needle."""
+        self._set_system(np.full(self.theta.shape[0], attached))
+        n = self.mat.n
+        p, q, r = self._p[0], self._q[0], self._r[0]
+        phi = np.block([[np.eye(n) + self.h * q, self.h * p], [q, p]])
+        gamma = np.concatenate([self.h * r, r])
+        self._set_system(self._attached)
+        return phi, gamma
 
     def energy(self) -> np.ndarray:
         """(B,) kinetic + elastic energy of the chain (J)."""
@@ -145,7 +162,7 @@ class LateralChain:
         h = self.h
         if not np.array_equal(attached, self._attached):
             self._attached = attached.copy()
-            self._ainv = self._inverse(attached)
+            self._set_system(attached)
         on = self._attached & self.defl_on
         mat = self.mat
         w_a = np.einsum("bn,bn->b", self.j_att, self.theta)
@@ -154,11 +171,13 @@ class LateralChain:
         tw = t1**self.p_time if self.p_time != 0 else 1.0
         # Constant and cubic parts explicit; the linear spring k·(−w) and damper are inside the implicit matrix.
         f_explicit = self.kd * self.l0 + self.ad * tw * s**3 + self.f0 * np.cos(self.w0 * t1) - self.kd * w_a
-        rhs = np.einsum("bij,bj->bi", mat.mass, self.omega) - h * np.einsum("bij,bj->bi", mat.stiffness, self.theta)
-        rhs += (h * np.where(on, f_explicit, 0.0))[:, None] * self.j_att
-        ainv = self._ainv
-        omega = np.einsum("bij,bj->bi", ainv, rhs)
+        f_on = np.where(on, f_explicit, 0.0)
+        omega = np.einsum("bij,bj->bi", self._p, self.omega) + np.einsum("bij,bj->bi", self._q, self.theta) \
+            + f_on[:, None] * self._r
         if entry_s is not None and self.grid_on.any():
+            ainv = self._ainv
+            rhs = np.einsum("bij,bj->bi", mat.mass, self.omega) \
+                - h * np.einsum("bij,bj->bi", mat.stiffness, self.theta) + (h * f_on)[:, None] * self.j_att
             je = mat.jacobian(entry_s)
             w_e = np.einsum("bn,bn->b", je, self.theta + h * omega)
             touch = self.grid_on & (np.abs(w_e) > self.gap) & (entry_s > 0.0)

@@ -34,7 +34,7 @@ def _thesis() -> ModelParams:
         stiffness=6000.0, damping=200.0,          # surface: 0.2–0.3 mm at 1.4 N, slow (τ ≈ 23 ms) → small at speed
         contact_stiffness=2100.0, contact_damping=9.6,  # damping force / velocity in Table 4.1 ≈ 8.6–10.7 N·s/m
         puncture_force_n=1.4,                     # normal force at low speed (1.4 N); travel ≈ 0.7 mm as in Table 4.1
-        contact_friction_static=0.007, contact_friction_kinetic=0.0, stribeck_velocity_m_s=0.03,
+        contact_friction_static=0.007, contact_friction_kinetic=3.0e-5, stribeck_velocity_m_s=0.03,
         cutting_force_n=0.94,                     # Okamura et al. 2004 (bovine liver, 18 G)
         friction_static_pos_n_m=18.45, friction_static_neg_n_m=18.23,
         friction_coulomb_pos_n_m=10.57, friction_coulomb_neg_n_m=11.96,

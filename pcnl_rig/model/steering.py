@@ -10,6 +10,8 @@ reports it (y and z).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from pcnl_rig.model.batch import ParamBatch, as_batch
@@ -25,6 +27,8 @@ def reach_target(params: ModelParams | ParamBatch) -> dict[str, np.ndarray]:
         arrived), ``arrived`` (bool), ``final_depth_mm``.
     """
     batch = as_batch(params)
+    if batch.size == 1 and not batch.get("grid.enabled")[0] > 0.5:
+        return _reach_one(batch)
     g = batch.get
     dt = batch.base.controller.dt_s
     chain = LateralChain(batch, dt)
@@ -76,3 +80,60 @@ def reach_target(params: ModelParams | ParamBatch) -> dict[str, np.ndarray]:
         chain.step(running & (x >= attach_depth), None)
         t += dt
     return {"arrival_time_s": t_arr, "miss_distance_mm": miss, "arrived": arrived, "final_depth_mm": x * 1e3}
+
+
+def _reach_one(batch: ParamBatch) -> dict[str, np.ndarray]:
+    """The same loop as :func:`reach_target` for one set, in floats plus one small matrix product per step."""
+    p = batch.params(0)
+    c, d, tg = p.controller, p.deflection, p.target
+    dt = c.dt_s
+    chain = LateralChain(batch, dt)
+    systems = {flag: chain.linear_system(flag) for flag in (False, True)}
+    n = chain.mat.n
+    j_att = np.concatenate([chain.j_att[0], np.zeros(n)])
+    j_tip = np.concatenate([chain.j_tip[0], np.zeros(n)])
+    z = np.zeros(2 * n)
+    angle = math.radians(d.force_angle_deg)
+    dir_y, dir_z = math.sin(angle), math.cos(angle)
+    omega = 2 * math.pi / tg.period_s
+    ph, ph_z = math.radians(tg.phase_deg), math.radians(tg.phase_z_deg)
+    ay, az = 0.5 * tg.range_y_m, 0.5 * tg.range_z_m
+    x = c.start_depth_m
+    i1 = i2 = 0.0
+    t = 0.0
+    t_arr = math.nan
+    miss = math.nan
+    arrived = False
+    step_max = c.max_speed_m_s * dt
+    for _ in range(int(math.ceil(c.max_time_s / dt)) + 1):
+        w = float(j_tip @ z)
+        yc = ay * math.sin(omega * t + ph)
+        zc = az * math.sin(tg.z_frequency_ratio * omega * t + ph_z)
+        dy, dz = w * dir_y - yc, w * dir_z - zc
+        lateral2 = dy * dy + dz * dz
+        if (x - tg.depth_m) ** 2 + lateral2 <= tg.radius_m**2:
+            arrived, t_arr, miss = True, t, math.sqrt(lateral2) * 1e3
+            break
+        if t >= c.max_time_s:
+            miss = math.sqrt(lateral2) * 1e3
+            break
+        e1 = abs(yc * dir_y + zc * dir_z - w)
+        e2 = tg.depth_m - x
+        i1 += e1 * dt
+        i2 += e2 * dt
+        command = c.start_depth_m + (c.kp1 * e1 + c.ki1 * i1) + (c.kp2 * e2 + c.ki2 * i2)
+        x = min(x + min(max(command - x, -step_max), step_max), c.max_depth_m)
+        attached = d.enabled and x >= d.attach_behind_tip_m
+        phi, gamma = systems[attached]
+        f = 0.0
+        if attached:
+            t1 = t + dt
+            w_a = float(j_att @ z)
+            s = d.natural_length_m - w_a
+            tw = t1**d.cubic_time_power if d.cubic_time_power != 0 else 1.0
+            f = d.k * d.natural_length_m + d.a * tw * s**3 + d.forcing_amplitude_n * math.cos(d.forcing_omega_rad_s * t1) \
+                - d.k * w_a
+        z = phi @ z + gamma * f
+        t += dt
+    return {"arrival_time_s": np.array([t_arr]), "miss_distance_mm": np.array([miss]),
+            "arrived": np.array([arrived]), "final_depth_mm": np.array([x * 1e3])}

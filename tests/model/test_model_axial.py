@@ -1,0 +1,183 @@
+"""The axial interaction: against an independent solve_ivp reference, batch/scalar agreement, the stepper."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from pcnl_rig.model import (
+    MotionProfile,
+    ModelParams,
+    InsertionStepper,
+    preset,
+    run_profile,
+    simulate_insertion,
+    stack_params,
+)
+
+
+def _reference_force(p: ModelParams, t: np.ndarray, x0: float, v: float) -> np.ndarray:
+    """Axial force of a constant-velocity insertion, integrated by solve_ivp (Radau, tight) with puncture events.
+
+    Written from the equations in docs/model.md, independently of pcnl_rig.model.axial.
+    """
+    layers = p.tissue.layers
+    tops = np.cumsum([0.0] + [ly.thickness_m for ly in layers])[:-1]
+    force = np.zeros_like(t)
+    t_start = 0.0
+    punct: list[int] = []
+    for k, ly in enumerate(layers):
+        top = tops[k]
+        t_contact = (top - x0) / v  # the surface is at rest until touched
+        if t_contact >= t[-1]:
+            break
+        den = ly.contact_damping + ly.damping
+
+        def rhs(_t: float, u: np.ndarray, ly=ly, top=top) -> np.ndarray:
+            x = x0 + v * _t
+            return np.array([(ly.contact_stiffness * (x - top - u[0]) + ly.contact_damping * v
+                              - ly.stiffness * u[0]) / den])
+
+        def pierce(_t: float, u: np.ndarray, ly=ly, top=top) -> float:
+            return ly.contact_stiffness * (x0 + v * _t - top - u[0]) - ly.puncture_force_n
+
+        pierce.terminal = True  # type: ignore[attr-defined]
+        sol = solve_ivp(rhs, (t_contact, t[-1]), [0.0], method="Radau", rtol=1e-11, atol=1e-15, events=pierce,
+                        dense_output=True)
+        t_p = sol.t_events[0][0] if sol.t_events[0].size else np.inf
+        in_contact = (t >= t_contact) & (t < t_p)
+        u = sol.sol(t[in_contact])[0]
+        x = x0 + v * t[in_contact]
+        delta = x - top - u
+        udot = (ly.contact_stiffness * delta + ly.contact_damping * v - ly.stiffness * u) / den
+        ddot = v - udot
+        fn = np.maximum(ly.contact_stiffness * delta + ly.contact_damping * ddot, 0.0)
+        mu = ly.contact_friction_kinetic + (ly.contact_friction_static - ly.contact_friction_kinetic) * \
+            np.exp(-((ddot / ly.stribeck_velocity_m_s) ** 2))
+        force[in_contact] += fn * (1 + mu)
+        if not np.isfinite(t_p):
+            break
+        punct.append(k)
+        t_start = t_p
+    del t_start
+    x = x0 + v * t
+    for k in punct:
+        ly = layers[k]
+        t_p_k = _puncture_time(p, k, x0, v)
+        after = t >= t_p_k
+        length = np.clip(x - tops[k], 0.0, ly.thickness_m)
+        s = ly.friction_coulomb_pos_n_m + ly.friction_viscous_pos_n_s_m2 * v
+        inside = (x > tops[k]) & (x <= tops[k] + ly.thickness_m)
+        force += np.where(after, s * length + np.where(inside, ly.cutting_force_n, 0.0), 0.0)
+    return force
+
+
+_PUNCTURES: dict[tuple[int, int], float] = {}
+
+
+def _puncture_time(p: ModelParams, k: int, x0: float, v: float) -> float:
+    ly = p.tissue.layers[k]
+    top = sum(layer.thickness_m for layer in p.tissue.layers[:k])
+    den = ly.contact_damping + ly.damping
+
+    def rhs(_t: float, u: np.ndarray) -> np.ndarray:
+        return np.array([(ly.contact_stiffness * (x0 + v * _t - top - u[0]) + ly.contact_damping * v
+                          - ly.stiffness * u[0]) / den])
+
+    def pierce(_t: float, u: np.ndarray) -> float:
+        return ly.contact_stiffness * (x0 + v * _t - top - u[0]) - ly.puncture_force_n
+
+    pierce.terminal = True  # type: ignore[attr-defined]
+    t_c = (top - x0) / v
+    sol = solve_ivp(rhs, (t_c, t_c + 10.0), [0.0], method="Radau", rtol=1e-11, atol=1e-15, events=pierce)
+    return float(sol.t_events[0][0])
+
+
+@pytest.mark.parametrize("speed_mm_s", [5.8, 20.0, 60.0])
+def test_axial_force_matches_solve_ivp_reference(speed_mm_s: float) -> None:
+    p = preset("thesis")
+    v = speed_mm_s * 1e-3
+    # Start off-grid so that no sample falls exactly on the contact instant, where a Kelvin–Voigt contact jumps by
+    # b_c·v and either side of the jump would be "right".
+    x0 = -1.0e-3 - 0.37 * v * 1e-3
+    dt = 1e-3 if speed_mm_s < 30 else 2e-4
+    t = np.arange(0.0, (0.015 - x0) / v, dt)          # through layer 0 into layer 1 (a second puncture)
+    profile = MotionProfile(t_s=t, depth_m=x0 + v * t, velocity_m_s=np.full_like(t, v))
+    model = run_profile(p, profile).axial_force_n[0]
+    ref = _reference_force(p, t, x0, v)
+    peak = np.max(np.abs(ref))
+    assert peak > 1.0
+    assert np.max(np.abs(model[1:] - ref[1:])) <= 0.01 * peak
+
+
+def test_batch_of_identical_sets_gives_identical_results_and_matches_scalar_path() -> None:
+    p = preset("thesis")
+    single = simulate_insertion(p, 20.0, 30.0, dwell_s=0.3, retract=True)
+    many = simulate_insertion(stack_params([p, p, p]), 20.0, 30.0, dwell_s=0.3, retract=True)
+    assert np.array_equal(many.axial_force_n[0], many.axial_force_n[1])
+    assert np.array_equal(many.axial_force_n[0], many.axial_force_n[2])
+    np.testing.assert_allclose(many.axial_force_n[0], single.axial_force_n[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(many.puncture_depth_mm[0], single.puncture_depth_mm[0], rtol=1e-12)
+
+
+def test_gel10_insertion_is_believable_and_below_rig_limit() -> None:
+    res = simulate_insertion(preset("gel10"), 20.0, 50.0)
+    f = res.axial_force_n[0]
+    assert 0.5 < f.max() < 60.0
+    assert res.punctured[0, 0]
+    assert 0.3 < res.puncture_depth_mm[0, 0] < 5.0            # ~1 mm of surface give before the puncture
+    after = res.tip_depth_mm[0] > 10.0
+    assert np.all(np.diff(f[after & (res.velocity_mm_s > 19.9)]) >= 0)   # friction grows with depth in tissue
+    frame = res.to_frame()
+    assert list(frame.columns)[:3] == ["t_s", "velocity_mm_s", "tip_depth_mm"]
+    assert len(frame) == res.t_s.size
+
+
+def test_retraction_reverses_friction() -> None:
+    res = simulate_insertion(preset("gel10"), 20.0, 40.0, dwell_s=0.5, retract=True)
+    f, v, inside = res.axial_force_n[0], res.velocity_mm_s, res.tip_depth_mm[0] > 2.0
+    assert f[(v > 19.9) & inside].min() > 0
+    assert f[(v < -19.9) & inside].max() < 0
+
+
+def test_stepper_matches_simulation_and_survives_reinsertion() -> None:
+    p = preset("gel10")
+    stepper = InsertionStepper(p, dt_s=0.002)
+    sim = simulate_insertion(p, 20.0, 40.0, dwell_s=0.4, retract=True, dt_s=0.002)
+    outs = [stepper.step(float(t), float(x), float(v)) for t, x, v in
+            zip(sim.t_s, sim.tip_depth_mm[0] * 1e-3, sim.velocity_mm_s * 1e-3, strict=True)]
+    forces = np.array([o.axial_force_n for o in outs])
+    np.testing.assert_allclose(forces[1:], sim.axial_force_n[0, 1:], atol=1e-9)
+    assert outs[-1].punctured_layers == (True,)
+    # Re-insert along the same channel: no second puncture, no cutting until past the deepest point reached.
+    t0 = float(sim.t_s[-1])
+    v = 0.02
+    second = [stepper.step(t0 + 0.002 * (i + 1), -0.005 + v * 0.002 * (i + 1), v) for i in range(2700)]
+    depth = np.array([o.depth_m for o in second])
+    cut = np.array([o.cutting_force_n for o in second])
+    normal = np.array([o.normal_force_n for o in second])
+    assert np.all(normal == 0.0)
+    assert np.all(cut[depth < 0.0399] == 0.0)
+    assert np.any(cut[depth > 0.0401] > 0.0)
+    stepper.reset()
+    fresh = stepper.step(0.0, 0.0005, v)
+    assert fresh.punctured_layers == (False,) and fresh.in_contact
+
+
+def test_stepper_repeated_time_returns_previous_output() -> None:
+    stepper = InsertionStepper(preset("gel10"))
+    a = stepper.step(0.0, 0.0005, 0.02)
+    assert stepper.step(0.0, 0.0009, 0.02) is a
+
+
+def test_stepper_lateral_state_when_deflection_on() -> None:
+    stepper = InsertionStepper(preset("thesis"))
+    out = None
+    for i in range(2000):
+        out = stepper.step(0.002 * i, min(-0.002 + 0.02 * 0.002 * i, 0.05), 0.02 if i < 1300 else 0.0)
+    assert out is not None
+    fy, fz = out.lateral_force_n
+    dy, dz = out.tip_deflection_m
+    assert fy > 0 and fz > 0 and dy > 0 and dz > 0
+    assert dy / dz == pytest.approx(np.tan(np.radians(preset("thesis").deflection.force_angle_deg)))
