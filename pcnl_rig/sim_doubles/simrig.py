@@ -88,7 +88,8 @@ class SimRig:
             if self._with_ur:
                 from pcnl_rig.sim_doubles.ur import URControllerDouble
 
-                options = {"frequency_hz": self.ur_frequency_hz, "seed": self.seed, "initial_pose": self.home_pose()}
+                options = {"frequency_hz": self.ur_frequency_hz, "seed": self.seed, "initial_pose": self.home_pose(),
+                           "tcp_offset": tuple(self.tool.tcp_offset)}
                 options.update(self._ur_options)
                 self.ur = self._stack.enter_context(URControllerDouble(self.world, **options))
             if self._with_ft300:
