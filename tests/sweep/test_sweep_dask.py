@@ -56,11 +56,17 @@ def test_model_study_on_dask_matches_local(scheduler_address: str) -> None:
 
     from pcnl_rig.analysis.sensitivity import load_spec
 
-    spec = load_spec(Path(__file__).resolve().parents[2] / "sweeps" / "grid.toml").with_overrides(
+    # The tissue study with Sobol on: two designs run back to back on the cluster, sharing the base parameters.
+    spec = load_spec(Path(__file__).resolve().parents[2] / "sweeps" / "tissue.toml").with_overrides(
         samples=40, chunk_size=9, seed=77)
+    spec = spec.model_copy(update={"sobol": spec.sobol.model_copy(update={"base_samples": 8})})
     local = run_study(spec)
     with dask_client(scheduler_address) as client:
         remote = run_study(spec, client=client)
-    pd.testing.assert_frame_equal(local.samples, remote.samples)
-    pd.testing.assert_frame_equal(local.outputs, remote.outputs)
-    pd.testing.assert_frame_equal(local.measures, remote.measures)
+        again = run_study(spec, client=client)
+    for other in (remote, again):
+        pd.testing.assert_frame_equal(local.samples, other.samples)
+        pd.testing.assert_frame_equal(local.outputs, other.outputs)
+        pd.testing.assert_frame_equal(local.measures, other.measures)
+        assert local.sobol is not None and other.sobol is not None
+        pd.testing.assert_frame_equal(local.sobol, other.sobol)

@@ -87,8 +87,9 @@ def execute(spec: StudySpec, design: pd.DataFrame, base: Any, *, chunk_size: int
         return _assemble(spec, parts, design.index)
     from distributed import as_completed
 
-    # Send the base parameters once, not with every chunk.
-    base_future = client.scatter(base, broadcast=True) if base is not None else None
+    # Send the base parameters once, not with every chunk.  hash=False gives each run its own key: with content
+    # hashing, a second run scattering the same parameters can race the release of the first run's copy and lose it.
+    base_future = client.scatter(base, broadcast=True, hash=False) if base is not None else None
     run_id = uuid.uuid4().hex[:12]
     futures = {}
     for i, (start, stop) in enumerate(bounds):
@@ -102,8 +103,10 @@ def execute(spec: StudySpec, design: pd.DataFrame, base: Any, *, chunk_size: int
             done += stop - start
             if on_progress:
                 on_progress(done, total)
-    finally:
-        client.cancel(list(futures))
+    except BaseException:
+        # A failed chunk or Ctrl-C: do not leave the rest of the sweep running on the cluster.
+        client.cancel([*futures, *([base_future] if base_future is not None else [])])
+        raise
     return _assemble(spec, parts, design.index)
 
 
