@@ -23,6 +23,8 @@ UR5_HOME_Q = (0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0)
 
 _CA = np.cos(UR5_ALPHA)
 _SA = np.sin(UR5_ALPHA)
+_A = np.asarray(UR5_A)
+_D = np.asarray(UR5_D)
 
 
 def fast_rotvec(r: np.ndarray) -> np.ndarray:
@@ -60,19 +62,27 @@ def matrix_to_pose(t: np.ndarray) -> Pose:
     return Pose(float(t[0, 3]), float(t[1, 3]), float(t[2, 3]), float(rv[0]), float(rv[1]), float(rv[2]))
 
 
-def _frames(q: Sequence[float] | np.ndarray) -> list[np.ndarray]:
-    """Base → joint-i frames (i = 0 … 6), so Jacobian columns come from one pass."""
-    frames = [np.eye(4)]
-    t = np.eye(4)
+def _frames(q: Sequence[float] | np.ndarray) -> np.ndarray:
+    """Base → joint-i frames (i = 0 … 6) as a 7×4×4 array, so Jacobian columns come from one pass."""
+    qa = np.asarray(q, dtype=float)
+    ct, st = np.cos(qa), np.sin(qa)
+    a = np.zeros((6, 4, 4))
+    a[:, 0, 0] = ct
+    a[:, 0, 1] = -st * _CA
+    a[:, 0, 2] = st * _SA
+    a[:, 0, 3] = _A * ct
+    a[:, 1, 0] = st
+    a[:, 1, 1] = ct * _CA
+    a[:, 1, 2] = -ct * _SA
+    a[:, 1, 3] = _A * st
+    a[:, 2, 1] = _SA
+    a[:, 2, 2] = _CA
+    a[:, 2, 3] = _D
+    a[:, 3, 3] = 1.0
+    frames = np.empty((7, 4, 4))
+    frames[0] = np.eye(4)
     for i in range(6):
-        ct, st = np.cos(q[i]), np.sin(q[i])
-        ca, sa = _CA[i], _SA[i]
-        a = np.array([[ct, -st * ca, st * sa, UR5_A[i] * ct],
-                      [st, ct * ca, -ct * sa, UR5_A[i] * st],
-                      [0.0, sa, ca, UR5_D[i]],
-                      [0.0, 0.0, 0.0, 1.0]])
-        t = t @ a
-        frames.append(t)
+        frames[i + 1] = frames[i] @ a[i]
     return frames
 
 
@@ -85,6 +95,8 @@ class UR5Kinematics:
     def __init__(self, tcp_offset: Sequence[float] = (0.0,) * 6) -> None:
         self.tcp_offset = tuple(float(v) for v in tcp_offset)
         self._tool = pose_to_matrix(self.tcp_offset)
+        self._jinv: np.ndarray | None = None
+        self._jinv_age = 0
 
     def forward_matrix(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
         """4×4 base → TCP transform at joint angles ``q`` (rad)."""
@@ -99,11 +111,13 @@ class UR5Kinematics:
         frames = _frames(q)
         tcp = frames[-1] @ self._tool
         p_e = tcp[:3, 3]
+        z = frames[:6, :3, 2]  # 6×3 joint axes
+        r = p_e[None, :] - frames[:6, :3, 3]
         j = np.empty((6, 6))
-        for i in range(6):
-            z = frames[i][:3, 2]
-            j[:3, i] = np.cross(z, p_e - frames[i][:3, 3])
-            j[3:, i] = z
+        j[0] = z[:, 1] * r[:, 2] - z[:, 2] * r[:, 1]
+        j[1] = z[:, 2] * r[:, 0] - z[:, 0] * r[:, 2]
+        j[2] = z[:, 0] * r[:, 1] - z[:, 1] * r[:, 0]
+        j[3:] = z.T
         return j, tcp
 
     def inverse(self, pose: Pose, seed: Sequence[float] = UR5_HOME_Q, *, tol: float = 1e-10,
@@ -133,3 +147,26 @@ class UR5Kinematics:
                 step *= 0.5 / norm
             q = q + step
         raise RigError(f"inverse kinematics did not converge for pose {pose.as_list()} (out of reach?)")
+
+    def track(self, target: np.ndarray, q_prev: Sequence[float] | np.ndarray, tol: float = 2e-9) -> tuple[float, ...]:
+        """Joint angles for a 4×4 target close to the previous cycle's pose (chord Newton steps).
+
+        A control cycle moves the TCP by micrometres, so the Jacobian of a few cycles ago is still an excellent
+        approximation: reusing its factorisation makes a step one forward-kinematics pass.
+        """
+        q = np.array(q_prev, dtype=float)
+        for it in range(8):
+            if self._jinv is None or it >= 2 or self._jinv_age > 50:
+                j, tcp = self.jacobian(q)
+                self._jinv = np.linalg.inv(j)
+                self._jinv_age = 0
+            else:
+                tcp = self.forward_matrix(q)
+            err = np.empty(6)
+            err[:3] = target[:3, 3] - tcp[:3, 3]
+            err[3:] = fast_rotvec(target[:3, :3] @ tcp[:3, :3].T)
+            if float(err @ err) < tol * tol:
+                self._jinv_age += 1
+                return tuple(q.tolist())
+            q = q + self._jinv @ err
+        return tuple(q.tolist())

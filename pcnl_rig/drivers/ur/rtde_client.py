@@ -324,8 +324,10 @@ class RTDEClient:
                     return
                 log.warning("RTDE at %s: link lost (%s)", self.address, err)
             self._connected.clear()
+            if self._closing.is_set():
+                return
             self._set_stale(True)
-            if self._closing.is_set() or not self.reconnect_enabled:
+            if not self.reconnect_enabled:
                 return
             self._reconnect()
 
@@ -339,7 +341,8 @@ class RTDEClient:
             try:
                 chunk = sock.recv(65536)
             except TimeoutError:
-                self._set_stale(True)
+                if not self._closing.is_set():
+                    self._set_stale(True)
                 continue
             t_rx = monotonic_ns()
             if not chunk:

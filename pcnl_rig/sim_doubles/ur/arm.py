@@ -87,6 +87,7 @@ class SimArm:
         self.messages: deque[TextMessage] = deque(maxlen=100)
         self._pending_modes: list[tuple[float, RobotMode]] = []
         self.force_n = 0.0
+        self._q_old: tuple[float, ...] | None = None
 
     # --- what the outputs report -------------------------------------------------------------------------------
 
@@ -230,6 +231,11 @@ class SimArm:
             elif name.startswith("input_bit_register_"):
                 self.input_bits[int(name[19:])] = bool(value)
 
+    def forgive(self, seconds: float) -> None:
+        """Move every input's last-update time forward by ``seconds`` (the double's own stall)."""
+        for name in self.input_updated:
+            self.input_updated[name] += seconds
+
     def step(self, t: float, t_mono_ns: int) -> None:
         """Advance the controller to time ``t`` (s since start)."""
         dt = t - self.t
@@ -266,6 +272,7 @@ class SimArm:
     def _step_motion(self, t: float, dt: float) -> None:
         seg = self.segment
         if seg is None:
+            self._q_old = None
             self.speed = np.zeros(6)
             self.qd = (0.0,) * 6
             return
@@ -277,9 +284,16 @@ class SimArm:
         if s.q is not None:
             self.q = s.q
         else:
-            self.q = self.kin.inverse(self.pose, prev_q, tol=1e-9)
+            target = np.eye(4)
+            target[:3, :3] = self.rot
+            target[:3, 3] = self.pos
+            # Extrapolate last cycle's joint step: the first guess is then off by second-order terms only.
+            old = self._q_old if self._q_old is not None else prev_q
+            seed = [2 * a - b for a, b in zip(prev_q, old, strict=True)]
+            self.q = self.kin.track(target, seed)
         dt = max(dt, 1e-9)
         self.qd = tuple((a - b) / dt for a, b in zip(self.q, prev_q, strict=True))
+        self._q_old = prev_q
         if s.q is not None:
             self.speed = np.concatenate([(self.pos - prev_pos) / dt, np.zeros(3)])
         else:

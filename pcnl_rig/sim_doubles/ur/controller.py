@@ -249,10 +249,14 @@ class URControllerDouble:
             elif now - deadline > 2 * self.period_ns:
                 # Far behind (the machine was busy): skip the missed cycles, as a controller short of resources
                 # skips packages and sends only the latest.
-                skipped = (now - deadline) // int(period)
-                self.overruns += int(skipped)
-                cycle += int(skipped)
+                skipped = int((now - deadline) // int(period))
+                self.overruns += skipped
+                cycle += skipped
                 deadline = start + int(cycle * period)
+                # The double itself was descheduled (a busy test machine), so it could not read inputs either:
+                # do not let its own stall trip the host's watchdog.
+                with self.arm.lock:
+                    self.arm.forgive(skipped / self.frequency_hz)
             self._cycle(cycle, deadline)
             with self._lateness_lock:
                 self._lateness.append(monotonic_ns() - deadline)

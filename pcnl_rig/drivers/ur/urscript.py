@@ -1,0 +1,126 @@
+"""URScript sender for the secondary client interface (TCP 30002).
+
+The controller also streams primary-protocol packages on this port (``int32 length`` including the header,
+``uint8 type``, body); a reader thread drains them so the controller never sees a stalled client, and surfaces robot
+text messages (script errors, ``textmsg``) as log records.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import socket
+import struct
+import threading
+from collections import deque
+from types import TracebackType
+
+from pcnl_rig.errors import RigConnectionError
+
+log = logging.getLogger("pcnl_rig.ur.controller")
+ROBOT_MESSAGE = 20
+
+
+class URScriptSender:
+    """Sends URScript programs and one-line commands.
+
+    :param host: controller address.
+    :param port: secondary interface (30002); the primary (30001) and real-time (30003) ports accept script too.
+    """
+
+    def __init__(self, host: str, port: int = 30002, timeout_s: float = 5.0) -> None:
+        self.host = host
+        self.port = port
+        self.timeout_s = timeout_s
+        self.messages: deque[str] = deque(maxlen=50)
+        self._sock: socket.socket | None = None
+        self._reader: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    @property
+    def address(self) -> str:
+        return f"{self.host}:{self.port}"
+
+    def __enter__(self) -> URScriptSender:
+        self.connect()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def connect(self) -> None:
+        """:raises RigConnectionError: the secondary interface cannot be reached."""
+        try:
+            sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
+        except OSError as err:
+            raise RigConnectionError(f"cannot reach the UR secondary interface at {self.address} ({err}); check "
+                                     f"the robot is on and the host address in the rig file") from err
+        sock.settimeout(None)
+        self._sock = sock
+        self._reader = threading.Thread(target=self._drain, args=(sock,), name="urscript-drain", daemon=True)
+        self._reader.start()
+
+    def close(self) -> None:
+        sock, self._sock = self._sock, None
+        if sock is not None:
+            with contextlib.suppress(OSError):
+                sock.shutdown(socket.SHUT_RDWR)
+            with contextlib.suppress(OSError):
+                sock.close()
+        if self._reader is not None:
+            self._reader.join(timeout=2)
+
+    def send(self, script: str) -> None:
+        """Send a program (``def …():`` … ``end``) or one-line commands; each line ends with a newline.
+
+        :raises RigConnectionError: the link is down (one reconnect is tried).
+        """
+        text = script if script.endswith("\n") else script + "\n"
+        data = text.encode("utf-8")
+        with self._lock:
+            for attempt in (0, 1):
+                if self._sock is None:
+                    self.connect()
+                assert self._sock is not None
+                try:
+                    self._sock.sendall(data)
+                    return
+                except OSError as err:
+                    self.close()
+                    if attempt:
+                        raise RigConnectionError(f"UR secondary interface at {self.address}: send failed "
+                                                 f"({err})") from err
+
+    def _drain(self, sock: socket.socket) -> None:
+        buf = b""
+        while True:
+            try:
+                chunk = sock.recv(65536)
+            except OSError:
+                return
+            if not chunk:
+                return
+            buf += chunk
+            while len(buf) >= 5:
+                (size,) = struct.unpack_from(">i", buf)
+                if size < 5:
+                    log.warning("UR secondary interface at %s: bad package size %d; resynchronising", self.address,
+                                size)
+                    buf = b""
+                    break
+                if len(buf) < size:
+                    break
+                package, buf = buf[:size], buf[size:]
+                self._package(package)
+
+    def _package(self, package: bytes) -> None:
+        if package[4] != ROBOT_MESSAGE or len(package) < 15:
+            return  # robot state packages: the RTDE stream is our source of state
+        msg_type = package[14]
+        if msg_type == 0:
+            text = package[15:].decode("utf-8", "replace")
+            self.messages.append(text)
+            log.info("secondary: %s", text)
+        else:
+            log.debug("secondary: robot message of type %d", msg_type)
