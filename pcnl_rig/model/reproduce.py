@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -46,11 +47,11 @@ class ReproRow:
 
 
 def _rising(values: list[float]) -> bool:
-    return all(b > a for a, b in zip(values, values[1:], strict=False))
+    return all(b > a for a, b in itertools.pairwise(values))
 
 
 def _falling(values: list[float]) -> bool:
-    return all(b < a for a, b in zip(values, values[1:], strict=False))
+    return all(b < a for a, b in itertools.pairwise(values))
 
 
 def _first_contact_rows(params: ModelParams) -> list[ReproRow]:

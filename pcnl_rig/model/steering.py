@@ -105,7 +105,7 @@ def _reach_one(batch: ParamBatch) -> dict[str, np.ndarray]:
     miss = math.nan
     arrived = False
     step_max = c.max_speed_m_s * dt
-    for _ in range(int(math.ceil(c.max_time_s / dt)) + 1):
+    for _ in range(math.ceil(c.max_time_s / dt) + 1):
         w = float(j_tip @ z)
         yc = ay * math.sin(omega * t + ph)
         zc = az * math.sin(tg.z_frequency_ratio * omega * t + ph_z)
@@ -131,8 +131,8 @@ def _reach_one(batch: ParamBatch) -> dict[str, np.ndarray]:
             w_a = float(j_att @ z)
             s = d.natural_length_m - w_a
             tw = t1**d.cubic_time_power if d.cubic_time_power != 0 else 1.0
-            f = d.k * d.natural_length_m + d.a * tw * s**3 + d.forcing_amplitude_n * math.cos(d.forcing_omega_rad_s * t1) \
-                - d.k * w_a
+            forcing = d.forcing_amplitude_n * math.cos(d.forcing_omega_rad_s * t1)
+            f = d.k * d.natural_length_m + d.a * tw * s**3 + forcing - d.k * w_a
         z = phi @ z + gamma * f
         t += dt
     return {"arrival_time_s": np.array([t_arr]), "miss_distance_mm": np.array([miss]),

@@ -7,9 +7,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from pcnl_rig.model import (
-    MotionProfile,
-    ModelParams,
     InsertionStepper,
+    ModelParams,
+    MotionProfile,
     preset,
     run_profile,
     simulate_insertion,
@@ -24,74 +24,42 @@ def _reference_force(p: ModelParams, t: np.ndarray, x0: float, v: float) -> np.n
     """
     layers = p.tissue.layers
     tops = np.cumsum([0.0] + [ly.thickness_m for ly in layers])[:-1]
+    x = x0 + v * t
     force = np.zeros_like(t)
-    t_start = 0.0
-    punct: list[int] = []
     for k, ly in enumerate(layers):
         top = tops[k]
         t_contact = (top - x0) / v  # the surface is at rest until touched
         if t_contact >= t[-1]:
             break
-        den = ly.contact_damping + ly.damping
+        kc, bc, ks, bs, fp = ly.contact_stiffness, ly.contact_damping, ly.stiffness, ly.damping, ly.puncture_force_n
 
-        def rhs(_t: float, u: np.ndarray, ly=ly, top=top) -> np.ndarray:
-            x = x0 + v * _t
-            return np.array([(ly.contact_stiffness * (x - top - u[0]) + ly.contact_damping * v
-                              - ly.stiffness * u[0]) / den])
+        def rhs(_t: float, u: np.ndarray, kc=kc, bc=bc, ks=ks, bs=bs, top=top) -> np.ndarray:
+            return np.array([(kc * (x0 + v * _t - top - u[0]) + bc * v - ks * u[0]) / (bc + bs)])
 
-        def pierce(_t: float, u: np.ndarray, ly=ly, top=top) -> float:
-            return ly.contact_stiffness * (x0 + v * _t - top - u[0]) - ly.puncture_force_n
+        def pierce(_t: float, u: np.ndarray, kc=kc, fp=fp, top=top) -> float:
+            return kc * (x0 + v * _t - top - u[0]) - fp
 
         pierce.terminal = True  # type: ignore[attr-defined]
         sol = solve_ivp(rhs, (t_contact, t[-1]), [0.0], method="Radau", rtol=1e-11, atol=1e-15, events=pierce,
                         dense_output=True)
         t_p = sol.t_events[0][0] if sol.t_events[0].size else np.inf
-        in_contact = (t >= t_contact) & (t < t_p)
-        u = sol.sol(t[in_contact])[0]
-        x = x0 + v * t[in_contact]
-        delta = x - top - u
-        udot = (ly.contact_stiffness * delta + ly.contact_damping * v - ly.stiffness * u) / den
-        ddot = v - udot
-        fn = np.maximum(ly.contact_stiffness * delta + ly.contact_damping * ddot, 0.0)
+        contact = (t >= t_contact) & (t < t_p)
+        u = sol.sol(t[contact])[0]
+        delta = x[contact] - top - u
+        ddot = v - (kc * delta + bc * v - ks * u) / (bc + bs)
+        fn = np.maximum(kc * delta + bc * ddot, 0.0)
         mu = ly.contact_friction_kinetic + (ly.contact_friction_static - ly.contact_friction_kinetic) * \
             np.exp(-((ddot / ly.stribeck_velocity_m_s) ** 2))
-        force[in_contact] += fn * (1 + mu)
+        force[contact] += fn * (1 + mu)
         if not np.isfinite(t_p):
             break
-        punct.append(k)
-        t_start = t_p
-    del t_start
-    x = x0 + v * t
-    for k in punct:
-        ly = layers[k]
-        t_p_k = _puncture_time(p, k, x0, v)
-        after = t >= t_p_k
-        length = np.clip(x - tops[k], 0.0, ly.thickness_m)
+        # After the puncture: Karnopp sliding friction along the shaft in the layer plus cutting at the tip.
+        after = t >= t_p
+        length = np.clip(x - top, 0.0, ly.thickness_m)
         s = ly.friction_coulomb_pos_n_m + ly.friction_viscous_pos_n_s_m2 * v
-        inside = (x > tops[k]) & (x <= tops[k] + ly.thickness_m)
-        force += np.where(after, s * length + np.where(inside, ly.cutting_force_n, 0.0), 0.0)
+        tip_inside = (x > top) & (x <= top + ly.thickness_m)
+        force += np.where(after, s * length + np.where(tip_inside, ly.cutting_force_n, 0.0), 0.0)
     return force
-
-
-_PUNCTURES: dict[tuple[int, int], float] = {}
-
-
-def _puncture_time(p: ModelParams, k: int, x0: float, v: float) -> float:
-    ly = p.tissue.layers[k]
-    top = sum(layer.thickness_m for layer in p.tissue.layers[:k])
-    den = ly.contact_damping + ly.damping
-
-    def rhs(_t: float, u: np.ndarray) -> np.ndarray:
-        return np.array([(ly.contact_stiffness * (x0 + v * _t - top - u[0]) + ly.contact_damping * v
-                          - ly.stiffness * u[0]) / den])
-
-    def pierce(_t: float, u: np.ndarray) -> float:
-        return ly.contact_stiffness * (x0 + v * _t - top - u[0]) - ly.puncture_force_n
-
-    pierce.terminal = True  # type: ignore[attr-defined]
-    t_c = (top - x0) / v
-    sol = solve_ivp(rhs, (t_c, t_c + 10.0), [0.0], method="Radau", rtol=1e-11, atol=1e-15, events=pierce)
-    return float(sol.t_events[0][0])
 
 
 @pytest.mark.parametrize("speed_mm_s", [5.8, 20.0, 60.0])

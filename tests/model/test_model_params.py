@@ -61,7 +61,7 @@ def test_bad_value_names_file_field_value_and_range(tmp_path: Path) -> None:
 def test_unknown_key_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "typo.toml"
     path.write_text('name = "x"\n[needle]\nlenght_m = 0.2\n')
-    with pytest.raises(ConfigError, match="needle.lenght_m"):
+    with pytest.raises(ConfigError, match=r"needle\.lenght_m"):
         load_params(path)
 
 
