@@ -70,3 +70,25 @@ def test_model_study_on_dask_matches_local(scheduler_address: str) -> None:
         pd.testing.assert_frame_equal(local.measures, other.measures)
         assert local.sobol is not None and other.sobol is not None
         pd.testing.assert_frame_equal(local.sobol, other.sobol)
+
+
+@pytest.mark.timeout(180)
+def test_cli_scheduler_option_writes_the_local_results(scheduler_address: str, tmp_path: object,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+    from pathlib import Path
+
+    from sweep_helpers import write_synthetic
+
+    from pcnl_rig.cli import main
+
+    tmp = Path(str(tmp_path))
+    spec = write_synthetic(tmp, samples=40, chunk=7)
+    assert main(["sweep", str(spec), "--out", str(tmp / "local"), "--no-report", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["where"] == "local"
+    assert main(["sweep", str(spec), "--out", str(tmp / "dask"), "--no-report", "--json",
+                 "--scheduler", scheduler_address]) == 0
+    assert json.loads(capsys.readouterr().out)["where"].startswith("Dask at tcp://127.0.0.1")
+    local = pd.read_parquet(tmp / "local" / "samples.parquet")
+    remote = pd.read_parquet(tmp / "dask" / "samples.parquet")
+    pd.testing.assert_frame_equal(local, remote)
