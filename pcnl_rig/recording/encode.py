@@ -1,4 +1,5 @@
-"""Payload encoders: typed records → JSON bytes of the schemas in :mod:`pcnl_rig.recording.schemas`.
+"""Payload encoders: typed records → JSON bytes of the schemas in :mod:`pcnl_rig.recording.schemas`, or protobuf
+for the two Foxglove well-known types (:mod:`pcnl_rig.recording.protobuf`).
 
 Pure functions, called on the recorder's writer thread.  Floats are written with Python's shortest round-trip repr,
 so what loads is what was recorded, to the bit.  JSON has no NaN or infinity: a non-finite value is written as
@@ -12,6 +13,7 @@ import logging
 import math
 from typing import Any
 
+from pcnl_rig.recording import protobuf
 from pcnl_rig.records import RobotState, Wrench, WrenchSample
 
 _ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False, ensure_ascii=False, default=str)
@@ -77,14 +79,9 @@ def robot_state_payload(log_time_ns: int, s: RobotState) -> bytes:
 
 
 def pose_payload(log_time_ns: int, s: RobotState, frame_id: str) -> bytes:
-    """``foxglove.PoseInFrame`` payload of the TCP pose."""
+    """``foxglove.PoseInFrame`` payload of the TCP pose (protobuf)."""
     p = s.tcp_pose
-    qx, qy, qz, qw = p.quaternion_xyzw()
-    return dumps({
-        "timestamp": stamp(log_time_ns), "frame_id": frame_id,
-        "pose": {"position": {"x": p.x, "y": p.y, "z": p.z}, "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}},
-        "t_mono_ns": s.t_mono_ns,
-    })
+    return protobuf.encode_pose_in_frame(log_time_ns, frame_id, (p.x, p.y, p.z), p.quaternion_xyzw(), s.t_mono_ns)
 
 
 def needle_payload(log_time_ns: int, t_mono_ns: int, depth_mm: float, velocity_mm_s: float,
@@ -115,6 +112,5 @@ def foxglove_level(level: int) -> int:
 
 
 def log_payload(log_time_ns: int, level: int, message: str, name: str, file: str = "", line: int = 0) -> bytes:
-    """``foxglove.Log`` payload; ``level`` is a Python logging level."""
-    return dumps({"timestamp": stamp(log_time_ns), "level": foxglove_level(level), "message": message,
-                  "name": name, "file": file, "line": line})
+    """``foxglove.Log`` payload (protobuf); ``level`` is a Python logging level."""
+    return protobuf.encode_log(log_time_ns, foxglove_level(level), message, name, file, line)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import json
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +21,7 @@ import pyarrow.json as pajson
 from mcap.exceptions import McapError
 
 from pcnl_rig.errors import RigError
+from pcnl_rig.recording import protobuf
 from pcnl_rig.recording import topics as t
 from pcnl_rig.recording.metadata import decode_metadata
 from pcnl_rig.recording.scan import ScanResult, scan
@@ -107,7 +109,8 @@ def _build_run(p: Path, res: ScanResult, wanted: set[str] | None) -> Run:
         if wanted is not None and ch.topic not in wanted:
             continue
         channel_meta[ch.topic] = dict(ch.metadata)
-        frames[ch.topic] = messages_frame(res.messages.get(cid, []), t0_ns, ch.message_encoding)
+        schema = res.schemas[ch.schema_id].name if ch.schema_id in res.schemas else ""
+        frames[ch.topic] = messages_frame(res.messages.get(cid, []), t0_ns, ch.message_encoding, schema)
     run = Run(topics=frames, metadata=metadata, attachments={a.name: bytes(a.data) for a in res.attachments},
               path=p, crashed=not res.complete, channel_metadata=channel_meta,
               attachment_media_types={a.name: a.media_type for a in res.attachments})
@@ -128,12 +131,17 @@ def _start_ns(start: dict[str, Any], res: ScanResult) -> int:
     return min(firsts) if firsts else 0
 
 
-def messages_frame(messages: list[tuple[int, int, int, bytes]], t0_ns: int, encoding: str = "json") -> pd.DataFrame:
+def messages_frame(messages: list[tuple[int, int, int, bytes]], t0_ns: int, encoding: str = "json",
+                   schema_name: str = "") -> pd.DataFrame:
     """One DataFrame of a channel's messages: index ``t_s``, ``log_time_ns``, then the flattened payload fields."""
     log_times = pd.array([m[0] for m in messages], dtype="int64")
     base = pd.DataFrame({"log_time_ns": log_times})
+    fields: pd.DataFrame | None = None
     if messages and encoding == "json":
         fields = _json_frame([m[3] for m in messages])
+    elif messages and encoding == "protobuf" and schema_name in protobuf.SPECS:
+        fields = _protobuf_frame(schema_name, [m[3] for m in messages])
+    if fields is not None:
         fields.index = base.index
         base = pd.concat([base, fields], axis=1) if len(fields.columns) else base
     elif messages:
@@ -177,6 +185,16 @@ def _flatten_table(table: pa.Table) -> pa.Table:
 def _safe_element(col: pa.ChunkedArray, i: int) -> pa.Array:
     values = [v[i] if v is not None and len(v) > i else None for v in col.to_pylist()]
     return pa.array(values)
+
+
+def _protobuf_frame(schema_name: str, payloads: list[bytes]) -> pd.DataFrame:
+    rows = []
+    for raw in payloads:
+        try:
+            rows.append(protobuf.decode(schema_name, raw))
+        except (ValueError, IndexError, struct.error) as err:
+            rows.append({"_undecodable": raw, "_error": str(err)})
+    return pd.DataFrame.from_records(rows)
 
 
 def _python_frame(payloads: list[bytes]) -> pd.DataFrame:

@@ -34,6 +34,7 @@ from pcnl_rig.errors import RigError
 from pcnl_rig.recording import encode
 from pcnl_rig.recording import topics as t
 from pcnl_rig.recording.metadata import encode_metadata
+from pcnl_rig.recording.protobuf import DESCRIPTOR_SETS
 from pcnl_rig.recording.schemas import schema_bytes
 from pcnl_rig.records import RobotState, Wrench, WrenchSample
 from pcnl_rig.timebase import HostClock, monotonic_ns, wall_ns
@@ -179,12 +180,14 @@ class Recorder:
             schema_ids: dict[str, int] = {}
             self._channels: dict[str, int] = {}
             for spec in t.TOPICS.values():
+                proto = spec.encoding == "protobuf"
                 if spec.schema_name not in schema_ids:
                     schema_ids[spec.schema_name] = w.register_schema(
-                        name=spec.schema_name, encoding=SchemaEncoding.JSONSchema, data=schema_bytes(spec.schema_name))
+                        name=spec.schema_name, encoding=SchemaEncoding.Protobuf if proto else SchemaEncoding.JSONSchema,
+                        data=DESCRIPTOR_SETS[spec.schema_name] if proto else schema_bytes(spec.schema_name))
                 meta = {"description": spec.description, **spec.metadata}
                 self._channels[spec.topic] = w.register_channel(
-                    topic=spec.topic, message_encoding=MessageEncoding.JSON,
+                    topic=spec.topic, message_encoding=MessageEncoding.Protobuf if proto else MessageEncoding.JSON,
                     schema_id=schema_ids[spec.schema_name], metadata=meta)
             w.add_metadata(t.RUN_START, encode_metadata(self.run_start))
             now = wall_ns()

@@ -1,7 +1,8 @@
 """JSON schemas of the recorded message types (Foxglove's ``jsonschema`` encoding, ``"type": "object"``).
 
-``foxglove.PoseInFrame`` and ``foxglove.Log`` follow Foxglove's well-known schemas so its 3-D and Log panels use them;
-the rest are ours.  Every numeric field carries its unit in ``description``.
+``foxglove.PoseInFrame`` and ``foxglove.Log`` are written as protobuf with Foxglove's own schemas
+(:mod:`pcnl_rig.recording.protobuf`); the JSON schemas of those two here document the same fields.  Every numeric
+field carries its unit in ``description``.
 """
 
 from __future__ import annotations

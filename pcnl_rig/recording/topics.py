@@ -38,6 +38,8 @@ class TopicSpec:
     schema_name: str
     description: str
     metadata: dict[str, str] = field(default_factory=dict)
+    #: "json" (JSON schema) or "protobuf" (Foxglove's well-known schemas, which rerun's MCAP reader decodes).
+    encoding: str = "json"
 
 
 TOPICS: dict[str, TopicSpec] = {
@@ -48,7 +50,8 @@ TOPICS: dict[str, TopicSpec] = {
                    "q: rad; qd: rad/s; controller_time_s: s (controller uptime); t_mono_ns: host monotonic ns",
                    "source": "rtde"}),
         TopicSpec(UR_TCP_POSE, "foxglove.PoseInFrame", "TCP pose in the robot base frame (for a 3-D view)",
-                  {"frame_id": FRAME_BASE, "units": "position: m; orientation: unit quaternion (x, y, z, w)"}),
+                  {"frame_id": FRAME_BASE, "units": "position: m; orientation: unit quaternion (x, y, z, w); "
+                   "t_mono_ns (field 15): host monotonic ns"}, encoding="protobuf"),
         TopicSpec(FT300_WRENCH_RAW, "pcnl.Wrench", "FT300 wrench as received (sensor frame, bias not removed)",
                   {"frame_id": FRAME_SENSOR, "units": "force: N; torque: N·m; t_mono_ns: host monotonic ns"}),
         TopicSpec(FT300_WRENCH, "pcnl.Wrench", "FT300 wrench with the zero offset removed",
@@ -61,6 +64,6 @@ TOPICS: dict[str, TopicSpec] = {
         TopicSpec(EVENTS, "pcnl.ExperimentEvent", "experiment events: phases, commands, safety trips, notes",
                   {"kinds": ",".join(EVENT_KINDS)}),
         TopicSpec(LOG, "foxglove.Log", "log records of the rig software",
-                  {"levels": "0 UNKNOWN, 1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL"}),
+                  {"levels": "0 UNKNOWN, 1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL"}, encoding="protobuf"),
     )
 }

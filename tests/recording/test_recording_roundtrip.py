@@ -128,13 +128,39 @@ def test_mcap_library_reads_the_file(recorded: tuple[Path, Recorded]) -> None:
         schemas = {summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
         assert {"foxglove.PoseInFrame", "foxglove.Log", "pcnl.Wrench"} <= schemas
         for schema in summary.schemas.values():
-            doc = json.loads(schema.data)
-            assert schema.encoding == "jsonschema" and doc["type"] == "object"
+            if schema.name.startswith("foxglove."):
+                # A FileDescriptorSet: package "foxglove" (field 2) and the message's short name (field 1).
+                package, short = schema.name.split(".")
+                assert schema.encoding == "protobuf"
+                assert b"\x12\x08" + package.encode() in schema.data and short.encode() in schema.data
+            else:
+                doc = json.loads(schema.data)
+                assert schema.encoding == "jsonschema" and doc["type"] == "object"
         fz = [json.loads(m.data)["force"]["z"] for _, _, m in reader.iter_messages(topics=[t.FT300_WRENCH])]
         assert fz == [z.fz for _, z in fed.wrenches]
         names = {m.name for m in reader.iter_metadata()}
         assert names == {t.RUN_START, t.RUN_STOP}
         assert {a.name for a in reader.iter_attachments()} == {"protocol.toml", "rig.toml"}
+
+
+def test_rerun_decodes_the_foxglove_topics(recorded: tuple[Path, Recorded]) -> None:
+    from rerun.chunk import McapReader
+
+    path, fed = recorded
+    translations: list[list[float]] = []
+    log_text: list[str] = []
+    for chunk in McapReader(path).stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == t.UR_TCP_POSE and "InstancePoses3D:translations" in batch.schema.names:
+            translations += [row[0] for row in batch.column("InstancePoses3D:translations").to_pylist()]
+        if chunk.entity_path == t.LOG and "TextLog:text" in batch.schema.names:
+            log_text += [row[0] for row in batch.column("TextLog:text").to_pylist()]
+    assert len(translations) == len(fed.states)
+    # rerun keeps float32: compare at that precision.
+    with np.errstate(over="ignore"):  # the edge floats overflow float32 to inf, as they do in rerun
+        want = np.array([[s.tcp_pose.x, s.tcp_pose.y, s.tcp_pose.z] for s in fed.states], dtype=np.float32)
+    assert np.array_equal(np.array(translations, dtype=np.float32), want)
+    assert log_text == [m for _, m, _ in fed.logs]
 
 
 def test_rerun_mcap_reader_reads_every_topic(recorded: tuple[Path, Recorded]) -> None:
