@@ -112,6 +112,16 @@ def test_parser_keeps_frames_across_false_header_and_corruption() -> None:
     assert p.counters.bytes_skipped == 3 + 16 + 1
 
 
+def test_clean_stream_counts_nothing_skipped_even_when_a_crc_ends_in_0x20() -> None:
+    # Find a frame whose last byte is 0x20 (the first half of a header): it must not be kept as a header candidate.
+    frame = next(f for k in range(5000) if (f := codec.encode_stream_counts((k, 0, 0, 0, 0, 0)))[-1] == 0x20)
+    p = codec.StreamParser()
+    for _ in range(3):
+        assert len(p.feed(frame)) == 1
+    assert p.counters.as_dict() == {"frames": 3, "crc_failures": 0, "resyncs": 0, "bytes_skipped": 0}
+    assert p.buffered == 0
+
+
 counts_st = st.tuples(*[st.integers(-32768, 32767)] * 6)
 # Values that plant false headers: 0x4E20 (200.00 N) in a field, or a 0x20 high byte followed by a 0x4E low byte.
 tricky_counts_st = st.tuples(*[st.sampled_from([0x4E20, 0x204E, 0x2000, 0x20FF, 0x4E, 0x4E4E, -1, 0])] * 6)

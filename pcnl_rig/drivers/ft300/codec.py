@@ -384,7 +384,7 @@ class StreamParser:
             j = buf.find(HEADER, i)
             if j < 0:
                 # Keep a trailing 0x20: it may be the first half of the next header.
-                keep_from = n - 1 if buf[n - 1] == 0x20 else n
+                keep_from = n - 1 if (buf[n - 1] == 0x20 and n - 1 >= i) else n
                 if keep_from > i:
                     counters.bytes_skipped += keep_from - i
                     self._in_sync = False

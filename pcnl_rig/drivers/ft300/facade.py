@@ -366,8 +366,8 @@ class FT300:
     def _handle_link_loss(self, err: RigError) -> bool:
         """The link failed: report, then reopen until it works (True) or we are stopped / may not (False)."""
         self._counts["disconnects"] += 1
-        if not self._stalled:
-            self._set_stalled(True, monotonic_ns(), f"disconnected: {err}")
+        # Reported even when the stream had already stalled: "the link is gone" is news to the consumer.
+        self._set_stalled(True, monotonic_ns(), f"disconnected: {err}")
         if not self.reconnect or not isinstance(err, RigConnectionError):
             self.error = err
             log.error("FT300 stream ended: %s", err)

@@ -17,6 +17,7 @@ went), so a sensor that was streaming still streams after the replug.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import logging
 import os
@@ -31,6 +32,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import numpy as np
 
@@ -46,7 +48,7 @@ from pcnl_rig.timebase import monotonic_ns
 log = logging.getLogger(__name__)
 
 PERIOD_NS = 10_000_000  # 100 Hz
-_MAX_CATCH_UP = 10  # frames written in a burst by a late thread before it gives up and skips ahead
+_MAX_CATCH_UP = 100  # frames a late thread writes in a burst (a real sensor never skips) before skipping ahead
 _SPLIT_GAP_NS = 3_000_000
 
 
@@ -205,17 +207,22 @@ class FT300Double:
         frames = list(self.sent)
         return [f for f in frames if f.valid] if valid_only else frames
 
-    def set_faults(self, **changes: object) -> None:
-        """Switch faults at run time, e.g. ``set_faults(stall=True)``; unknown names are refused."""
-        for name, value in changes.items():
+    def set_faults(self, **changes: Any) -> None:
+        """Switch faults at run time, e.g. ``set_faults(stall=True)``; unknown names are refused.
+
+        Applied by the serial thread between two frames, so when this returns no frame is half-way through being
+        made under the old settings (tests compare :meth:`sent_frames` right after a stall).
+        """
+        for name in changes:
             if not hasattr(self.faults, name):
                 raise ValueError(f"unknown FT300 fault {name!r}")
-            setattr(self.faults, name, value)
-        self._faults_check()
-        os.write(self._wake_w, b"x")
+        dataclasses.replace(self.faults, **changes)  # validates the new combination before anything changes
 
-    def _faults_check(self) -> None:
-        self.faults.__post_init__()
+        def apply() -> None:
+            for name, value in changes.items():
+                setattr(self.faults, name, value)
+
+        self._call_in_loop(apply)
 
     def unplug(self) -> None:
         """Pull the USB adapter: close the pty (the driver's reads fail) and remove the symlink."""
