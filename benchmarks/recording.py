@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from pcnl_rig.recording import Recorder, load_run
+from pcnl_rig.recording.rerun_sink import RerunSink
 from pcnl_rig.records import Pose, RobotState, Wrench, WrenchSample
 from pcnl_rig.timebase import monotonic_ns
 
@@ -80,10 +81,11 @@ def bench_throughput(tmp: Path, n_items: int) -> None:
           f"queue high-water {rec.stats.queue_high_water}, dropped {rec.stats.dropped_total}")
 
 
-def bench_realtime_cpu(tmp: Path, seconds: float) -> None:
+def bench_realtime_cpu(tmp: Path, seconds: float, view: bool = False) -> None:
     stream = RigStream(500, 100)
-    path = tmp / "realtime.mcap"
-    rec = Recorder(path, run_start={"run_id": "rt"})
+    path = tmp / f"realtime{'_view' if view else ''}.mcap"
+    sink = RerunSink(save=path.with_suffix(".rrd")) if view else None
+    rec = Recorder(path, run_start={"run_id": f"rt{view}"}, view=sink)
     writer = next(th for th in threading.enumerate() if th.name.startswith("recorder:"))
     assert writer.ident is not None
     clock = time.pthread_getcpuclockid(writer.ident)
@@ -111,7 +113,8 @@ def bench_realtime_cpu(tmp: Path, seconds: float) -> None:
     rec.stop("success", "benchmark")
     rec.close()
     written = sum(rec.stats.written.values())
-    print(f"writer CPU at rig rates (UR 500 Hz + FT300 100 Hz, {written / wall:.0f} msg/s, {wall:.1f} s): "
+    what = " with the live rerun view (.rrd)" if view else ""
+    print(f"writer CPU at rig rates{what} (UR 500 Hz + FT300 100 Hz, {written / wall:.0f} msg/s, {wall:.1f} s): "
           f"{100 * cpu / wall:.2f} % of one core")
 
 
@@ -146,6 +149,7 @@ def main() -> None:
         tmp = Path(d)
         bench_throughput(tmp, 50_000 if args.quick else 200_000)
         bench_realtime_cpu(tmp, 2.0 if args.quick else 10.0)
+        bench_realtime_cpu(tmp, 2.0 if args.quick else 10.0, view=True)
         bench_size_and_load(tmp, 1.0 if args.quick else 10.0)
 
 

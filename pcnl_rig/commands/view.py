@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 
@@ -20,15 +19,10 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.set_defaults(func=run_view)
 
 
-def has_display() -> bool:
-    """True if a viewer window could open here."""
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
 def run_view(args: argparse.Namespace) -> int:
     from pcnl_rig.logsetup import stderr_console
     from pcnl_rig.recording.loader import load_run
-    from pcnl_rig.recording.rerun_sink import RerunSink
+    from pcnl_rig.recording.rerun_sink import RerunSink, has_display
 
     run = load_run(args.run)
     if run.crashed:

@@ -9,6 +9,7 @@ goes to a spawned viewer, a gRPC address, or an ``.rrd`` file for sharing (headl
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -45,6 +46,21 @@ _LOG_LEVELS = {0: "TRACE", 1: "DEBUG", 2: "INFO", 3: "WARN", 4: "ERROR", 5: "CRI
 
 class ViewError(RigError):
     """The rerun view could not be started."""
+
+
+def has_display() -> bool:
+    """True if a viewer window could open here."""
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def live_view(recording_path: str | Path, *, save: str | Path | None = None, memory_limit: str = "1GiB") -> RerunSink:
+    """The sink behind ``--view``: a spawned viewer if there is a display, else an ``.rrd`` beside the recording.
+
+    Pass the result as ``Recorder(..., view=...)``; ``save`` forces a file.  ``sink.save_path`` says where it went.
+    """
+    if save is None and not has_display():
+        save = Path(recording_path).with_suffix(".rrd")
+    return RerunSink(save=save, spawn=save is None, memory_limit=memory_limit)
 
 
 class RerunSink:

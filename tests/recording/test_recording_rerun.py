@@ -58,3 +58,12 @@ def test_view_without_a_display_saves_beside_the_run(tmp_path: Path, monkeypatch
 def test_a_sink_needs_a_destination() -> None:
     with pytest.raises(ViewError, match="somewhere to go"):
         RerunSink()
+
+
+def test_live_view_without_a_display_goes_beside_the_recording(tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    sink = rs.live_view(tmp_path / "run.mcap")
+    assert sink.save_path == tmp_path / "run.rrd"
+    assert rs.live_view(tmp_path / "run.mcap", save=tmp_path / "x.rrd").save_path == tmp_path / "x.rrd"
