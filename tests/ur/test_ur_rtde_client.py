@@ -1,0 +1,182 @@
+"""The production RTDE client against the controller double, over real sockets."""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import socket
+import threading
+
+import pytest
+
+from pcnl_rig.drivers.ur import rtde_codec as c
+from pcnl_rig.drivers.ur.rtde_client import RTDEClient, RTDEPackage
+from pcnl_rig.errors import DeviceFault, RigConnectionError
+from pcnl_rig.sim_doubles.ur import URControllerDouble, URFaults
+from pcnl_rig.timebase import monotonic_ns
+
+OUTPUTS = ("actual_TCP_pose", "actual_q", "robot_mode", "safety_mode", "runtime_state")
+
+
+def _collect(client: RTDEClient, n: int) -> list[RTDEPackage]:
+    got: list[RTDEPackage] = []
+    done = threading.Event()
+
+    def on(pkg: RTDEPackage) -> None:
+        got.append(pkg)
+        if len(got) >= n:
+            done.set()
+
+    client.on_package = on
+    assert done.wait(10), f"only {len(got)} packages"
+    client.on_package = None
+    return got[:n]
+
+
+@pytest.mark.parametrize(("hz", "major"), [(125.0, 3), (500.0, 5)])
+def test_setup_and_stream_at_controller_rate(hz: float, major: int) -> None:
+    with URControllerDouble(frequency_hz=hz) as d, RTDEClient("127.0.0.1", d.rtde_port, outputs=OUTPUTS,
+                                                             frequency_hz=hz) as client:
+        assert client.protocol_version == 2
+        assert client.controller_version is not None and client.controller_version[0] == major
+        pkgs = _collect(client, 100)
+        stamps = [p.controller_time_s for p in pkgs]
+        steps = [b - a for a, b in itertools.pairwise(stamps)]
+        # Every package is a whole number of controller cycles after the previous, and the client missed none the
+        # double sent: gaps only where the double itself skipped cycles (descheduled on a busy machine).
+        cycles = [s * hz for s in steps]
+        assert all(abs(n - round(n)) < 1e-6 and round(n) >= 1 for n in cycles)
+        assert sum(round(n) - 1 for n in cycles) <= d.overruns
+        assert pkgs[-1].values["robot_mode"] == 7 and len(pkgs[-1].values["actual_q"]) == 6  # type: ignore
+        assert client.clock.ready
+        # Host receipt time maps back onto the controller clock to within a few ms.
+        assert abs(client.clock.to_host_ns(stamps[-1]) - pkgs[-1].t_mono_ns) < 20e6
+
+
+def test_lower_frequency_on_e_series_decimates(double: URControllerDouble) -> None:
+    with RTDEClient("127.0.0.1", double.rtde_port, outputs=OUTPUTS, frequency_hz=125.0) as client:
+        pkgs = _collect(client, 20)
+        steps = [round((b.controller_time_s - a.controller_time_s) * 500) for a, b in itertools.pairwise(pkgs)]
+        # Every 4th cycle of the 500 Hz controller (a multiple of 4 only where the double itself overran).
+        assert all(s % 4 == 0 for s in steps)
+        assert steps.count(4) >= len(steps) - 1 - double.overruns // 4
+
+
+def test_cb3_refuses_500_hz_before_asking() -> None:
+    with URControllerDouble(frequency_hz=125.0) as d, pytest.raises(DeviceFault, match="at most 125 Hz"):
+        RTDEClient("127.0.0.1", d.rtde_port, outputs=OUTPUTS, frequency_hz=500.0).connect()
+
+
+def test_unknown_names_are_all_listed(double: URControllerDouble) -> None:
+    client = RTDEClient("127.0.0.1", double.rtde_port, outputs=("actual_TCP_pose", "actual_tcp_pose", "bogus_x"))
+    with pytest.raises(DeviceFault) as info:
+        client.connect()
+    assert "actual_tcp_pose, bogus_x" in str(info.value)
+    assert "'actual_TCP_pose'" not in str(info.value)
+
+
+def test_inputs_in_use_by_another_client_name_the_register(double: URControllerDouble) -> None:
+    inputs = ("input_int_register_30", "input_double_register_31")
+    with RTDEClient("127.0.0.1", double.rtde_port, outputs=OUTPUTS, inputs=inputs):
+        second = RTDEClient("127.0.0.1", double.rtde_port, outputs=OUTPUTS, inputs=inputs, reconnect=False)
+        with pytest.raises(DeviceFault, match="input_int_register_30, input_double_register_31 are in use"):
+            second.connect()
+
+
+def test_fieldbus_registers_in_use_suggest_the_upper_range() -> None:
+    with URControllerDouble(faults=URFaults(fieldbus_registers=True)) as d:
+        client = RTDEClient("127.0.0.1", d.rtde_port, outputs=OUTPUTS, inputs=("input_int_register_3",))
+        with pytest.raises(DeviceFault, match=r"input_int_register_3 .*upper range \(robot.register_base = 24"):
+            client.connect()
+        # The upper range is free.
+        with RTDEClient("127.0.0.1", d.rtde_port, outputs=OUTPUTS, inputs=("input_int_register_24",)) as ok:
+            ok.send_inputs([7])
+            ok.wait_for_package(monotonic_ns(), 5)
+        assert d.arm.input_ints[24] == 7
+
+
+def test_inputs_reach_the_controller(double: URControllerDouble) -> None:
+    inputs = ("input_int_register_24", "input_double_register_24")
+    outputs = (*OUTPUTS, "input_int_register_24", "input_double_register_24")
+    with RTDEClient("127.0.0.1", double.rtde_port, outputs=outputs, inputs=inputs, frequency_hz=500) as client:
+        client.send_inputs([41, 0.25])
+        t = monotonic_ns()
+        for _ in range(50):
+            pkg = client.wait_for_package(t, 5)
+            t = pkg.t_mono_ns
+            if pkg.values["input_int_register_24"] == 41:
+                break
+        assert pkg.values["input_int_register_24"] == 41 and pkg.values["input_double_register_24"] == 0.25
+
+
+def test_unreachable_controller_names_the_address() -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # bound, not listening: connection refused
+        with pytest.raises(RigConnectionError, match=f"127.0.0.1:{port}"):
+            RTDEClient("127.0.0.1", port, outputs=OUTPUTS, timeout_s=1).connect()
+
+
+def test_stale_stream_is_reported_and_recovers(double: URControllerDouble) -> None:
+    events: list[bool] = []
+    went_stale = threading.Event()
+    fresh_again = threading.Event()
+
+    def on_stale(stale: bool) -> None:
+        events.append(stale)
+        (went_stale if stale else fresh_again).set()
+
+    with RTDEClient("127.0.0.1", double.rtde_port, outputs=OUTPUTS, frequency_hz=500, on_stale=on_stale,
+                    stale_cycles=10) as client:
+        client.wait_for_package(0, 5)
+        assert not client.stale
+        double.stall_stream(0.5)
+        assert went_stale.wait(5)
+        assert client.stale
+        assert fresh_again.wait(5)
+        assert not client.stale
+    assert events[:2] == [True, False]
+
+
+def test_reconnect_after_drop_delivers_fresh_data(double: URControllerDouble) -> None:
+    with RTDEClient("127.0.0.1", double.rtde_port, outputs=OUTPUTS, frequency_hz=500,
+                    inputs=("input_int_register_24",)) as client:
+        before = client.wait_for_package(0, 5)
+        double.drop_connections()
+        t_drop = monotonic_ns()
+        after = client.wait_for_package(t_drop, 10)
+        assert client.reconnects >= 1
+        assert after.controller_time_s > before.controller_time_s
+        # The input recipe was set up again too: inputs work after the reconnect.
+        client.send_inputs([5])
+        client.wait_for_package(monotonic_ns(), 5)
+        client.wait_for_package(monotonic_ns(), 5)
+        assert double.arm.input_ints[24] == 5
+
+
+def test_controller_text_messages_become_log_records(double: URControllerDouble,
+                                                     caplog: pytest.LogCaptureFixture) -> None:
+    texts: list[c.TextMessage] = []
+    got = threading.Event()
+
+    def on_text(msg: c.TextMessage) -> None:
+        texts.append(msg)
+        got.set()
+
+    with caplog.at_level(logging.INFO, logger="pcnl_rig.ur.controller"), \
+            RTDEClient("127.0.0.1", double.rtde_port, outputs=OUTPUTS, on_text=on_text) as client:
+        client.wait_for_package(0, 5)
+        with socket.create_connection(("127.0.0.1", double.secondary_port)) as s:
+            s.sendall(b'textmsg("hello from the test")\n')
+            assert got.wait(5)
+    assert texts[0].message == "hello from the test" and texts[0].level == c.LEVEL_INFO
+    assert any("hello from the test" in r.getMessage() for r in caplog.records)
+
+
+def test_clock_fit_tracks_controller_drift() -> None:
+    # The double's clock runs 2000 ppm fast: controller seconds are shorter than host seconds.
+    with URControllerDouble(frequency_hz=500.0, clock_drift_ppm=2000.0) as d, \
+            RTDEClient("127.0.0.1", d.rtde_port, outputs=OUTPUTS, frequency_hz=500) as client:
+        _collect(client, 1000)
+        # Host time per controller second = 1 + drift: 2000 ppm, within the jitter of a busy machine.
+        assert 1000 < client.clock.drift_ppm < 3000
