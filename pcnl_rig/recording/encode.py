@@ -48,8 +48,21 @@ def stamp(log_time_ns: int) -> dict[str, int]:
     return {"sec": sec, "nsec": nsec}
 
 
+_isfinite = math.isfinite
+
+
 def wrench_payload(log_time_ns: int, t_mono_ns: int, w: Wrench, frame_id: str) -> bytes:
     """``pcnl.Wrench`` payload."""
+    # The hot path (1000 messages/s at the rig, 50k/s in the benchmark): format directly.  ``repr(float)`` is what
+    # json.dumps writes for a float (shortest round trip); float() first so a numpy scalar prints as a number.
+    # Anything unusual (NaN, a frame id needing escapes) takes the general path below.
+    fx, fy, fz, mx, my, mz = (float(v) for v in (w.fx, w.fy, w.fz, w.mx, w.my, w.mz))
+    if (_isfinite(fx) and _isfinite(fy) and _isfinite(fz) and _isfinite(mx) and _isfinite(my) and _isfinite(mz)
+            and frame_id.isidentifier() and type(t_mono_ns) is int):
+        sec, nsec = divmod(log_time_ns, 1_000_000_000)
+        return (f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}},"frame_id":"{frame_id}",'
+                f'"force":{{"x":{fx!r},"y":{fy!r},"z":{fz!r}}},"torque":{{"x":{mx!r},"y":{my!r},"z":{mz!r}}},'
+                f'"t_mono_ns":{t_mono_ns}}}').encode()
     return dumps({
         "timestamp": stamp(log_time_ns), "frame_id": frame_id,
         "force": {"x": w.fx, "y": w.fy, "z": w.fz}, "torque": {"x": w.mx, "y": w.my, "z": w.mz},
