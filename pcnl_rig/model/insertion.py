@@ -132,6 +132,9 @@ class InsertionResult:
         })
 
 
+#: Up to this batch size the float path runs once per set; above it the numpy batch path wins.
+_SCALAR_MAX_BATCH = 16
+
 _CHANNELS = ("axial_n", "normal_n", "contact_friction_n", "contact_damping_n", "cutting_n", "shaft_friction_n",
              "surface_displacement_m")
 
@@ -147,21 +150,27 @@ def run_profile(params: ModelParams | ParamBatch, profile: MotionProfile) -> Ins
     p_depth: np.ndarray = np.full((n_b, n_l), np.nan)
     p_time: np.ndarray = np.full((n_b, n_l), np.nan)
     p_force: np.ndarray = np.full((n_b, n_l), np.nan)
-    if n_b == 1:
-        sc = AxialScalar(batch.params(0) if batch.values else batch.base)
-        sc.set_position(float(x[0]))
-        rows = [out[c][0] for c in _CHANNELS]
-        for j in range(1, n_t):
-            f = sc.step(float(x[j]), float(v[j]), h)
-            for row, val in zip(rows, (f.axial_n, f.normal_n, f.contact_friction_n, f.contact_damping_n,
-                                       f.cutting_n, f.shaft_friction_n, f.surface_displacement_m), strict=True):
-                row[j] = val
-            if sc.events:
-                for layer, frac, depth, force in sc.events:
-                    p_depth[0, layer], p_time[0, layer], p_force[0, layer] = depth, t[j - 1] + frac * h, force
-                sc.events.clear()
-            n_punct[0, j] = sum(sc.punctured)
-        punctured = np.asarray([sc.punctured])
+    if n_b <= _SCALAR_MAX_BATCH:
+        # Small batches: numpy's per-call cost on tiny arrays exceeds the arithmetic, so loop the float path.
+        xs, vs = x.tolist(), v.tolist()
+        punct_rows = []
+        for i in range(n_b):
+            sc = AxialScalar(batch.params(i))
+            sc.set_position(xs[0])
+            rows = [out[c][i] for c in _CHANNELS]
+            count = n_punct[i]
+            for j in range(1, n_t):
+                f = sc.step(xs[j], vs[j], h)
+                for row, val in zip(rows, (f.axial_n, f.normal_n, f.contact_friction_n, f.contact_damping_n,
+                                           f.cutting_n, f.shaft_friction_n, f.surface_displacement_m), strict=True):
+                    row[j] = val
+                if sc.events:
+                    for layer, frac, depth, force in sc.events:
+                        p_depth[i, layer], p_time[i, layer], p_force[i, layer] = depth, t[j - 1] + frac * h, force
+                    sc.events.clear()
+                count[j] = sum(sc.punctured)
+            punct_rows.append(sc.punctured)
+        punctured = np.asarray(punct_rows)
     else:
         ax = AxialBatch(batch)
         ax.set_position(x[0])

@@ -88,11 +88,18 @@ def _reach_one(batch: ParamBatch) -> dict[str, np.ndarray]:
     c, d, tg = p.controller, p.deflection, p.target
     dt = c.dt_s
     chain = LateralChain(batch, dt)
-    systems = {flag: chain.linear_system(flag) for flag in (False, True)}
     n = chain.mat.n
-    j_att = np.concatenate([chain.j_att[0], np.zeros(n)])
-    j_tip = np.concatenate([chain.j_tip[0], np.zeros(n)])
-    z = np.zeros(2 * n)
+    # Augmented state [θ; ω; f]: one matrix product per step advances the chain and applies the explicit force f.
+    systems = {}
+    for flag in (False, True):
+        phi, gamma = chain.linear_system(flag)
+        aug = np.zeros((2 * n + 1, 2 * n + 1))
+        aug[:-1, :-1], aug[:-1, -1] = phi, gamma
+        systems[flag] = aug
+    outputs = np.zeros((2, 2 * n + 1))
+    outputs[0, :n], outputs[1, :n] = chain.j_tip[0], chain.j_att[0]
+    z = np.zeros(2 * n + 1)
+    at_rest = True
     angle = math.radians(d.force_angle_deg)
     dir_y, dir_z = math.sin(angle), math.cos(angle)
     omega = 2 * math.pi / tg.period_s
@@ -105,35 +112,41 @@ def _reach_one(batch: ParamBatch) -> dict[str, np.ndarray]:
     miss = math.nan
     arrived = False
     step_max = c.max_speed_m_s * dt
-    for _ in range(math.ceil(c.max_time_s / dt) + 1):
-        w = float(j_tip @ z)
-        yc = ay * math.sin(omega * t + ph)
-        zc = az * math.sin(tg.z_frequency_ratio * omega * t + ph_z)
+    # Plain locals: attribute look-ups on the frozen models would cost more than the arithmetic in this loop.
+    kp1, ki1, kp2, ki2, start, max_depth = c.kp1, c.ki1, c.kp2, c.ki2, c.start_depth_m, c.max_depth_m
+    depth, r2, ratio, t_end = tg.depth_m, tg.radius_m**2, tg.z_frequency_ratio, c.max_time_s
+    enabled, attach, l0, k, a, p_t = d.enabled, d.attach_behind_tip_m, d.natural_length_m, d.k, d.a, d.cubic_time_power
+    f0, w0 = d.forcing_amplitude_n, d.forcing_omega_rad_s
+    sys_on, sys_off = systems[True], systems[False]
+    sin, cos, sqrt = math.sin, math.cos, math.sqrt
+    for _ in range(math.ceil(t_end / dt) + 1):
+        w, w_a = (outputs @ z).tolist()
+        yc = ay * sin(omega * t + ph)
+        zc = az * sin(ratio * omega * t + ph_z)
         dy, dz = w * dir_y - yc, w * dir_z - zc
         lateral2 = dy * dy + dz * dz
-        if (x - tg.depth_m) ** 2 + lateral2 <= tg.radius_m**2:
-            arrived, t_arr, miss = True, t, math.sqrt(lateral2) * 1e3
+        if (x - depth) ** 2 + lateral2 <= r2:
+            arrived, t_arr, miss = True, t, sqrt(lateral2) * 1e3
             break
-        if t >= c.max_time_s:
-            miss = math.sqrt(lateral2) * 1e3
+        if t >= t_end:
+            miss = sqrt(lateral2) * 1e3
             break
         e1 = abs(yc * dir_y + zc * dir_z - w)
-        e2 = tg.depth_m - x
+        e2 = depth - x
         i1 += e1 * dt
         i2 += e2 * dt
-        command = c.start_depth_m + (c.kp1 * e1 + c.ki1 * i1) + (c.kp2 * e2 + c.ki2 * i2)
-        x = min(x + min(max(command - x, -step_max), step_max), c.max_depth_m)
-        attached = d.enabled and x >= d.attach_behind_tip_m
-        phi, gamma = systems[attached]
-        f = 0.0
-        if attached:
+        command = start + (kp1 * e1 + ki1 * i1) + (kp2 * e2 + ki2 * i2)
+        x = min(x + min(max(command - x, -step_max), step_max), max_depth)
+        if enabled and x >= attach:
             t1 = t + dt
-            w_a = float(j_att @ z)
-            s = d.natural_length_m - w_a
-            tw = t1**d.cubic_time_power if d.cubic_time_power != 0 else 1.0
-            forcing = d.forcing_amplitude_n * math.cos(d.forcing_omega_rad_s * t1)
-            f = d.k * d.natural_length_m + d.a * tw * s**3 + forcing - d.k * w_a
-        z = phi @ z + gamma * f
+            s = l0 - w_a
+            tw = t1**p_t if p_t != 0 else 1.0
+            z[-1] = k * l0 + a * tw * s**3 + (f0 * cos(w0 * t1) if f0 else 0.0) - k * w_a
+            z = sys_on @ z
+            at_rest = False
+        elif not at_rest:  # a straight needle at rest stays so; skip the product until the tip reaches tissue
+            z[-1] = 0.0
+            z = sys_off @ z
         t += dt
     return {"arrival_time_s": np.array([t_arr]), "miss_distance_mm": np.array([miss]),
             "arrived": np.array([arrived]), "final_depth_mm": np.array([x * 1e3])}

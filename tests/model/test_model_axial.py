@@ -82,7 +82,10 @@ def test_axial_force_matches_solve_ivp_reference(speed_mm_s: float) -> None:
 def test_batch_of_identical_sets_gives_identical_results_and_matches_scalar_path() -> None:
     p = preset("thesis")
     single = simulate_insertion(p, 20.0, 30.0, dwell_s=0.3, retract=True)
-    many = simulate_insertion(stack_params([p, p, p]), 20.0, 30.0, dwell_s=0.3, retract=True)
+    many = simulate_insertion(stack_params([p] * 20), 20.0, 30.0, dwell_s=0.3, retract=True)   # the numpy path
+    few = simulate_insertion(stack_params([p] * 3), 20.0, 30.0, dwell_s=0.3, retract=True)    # the float path
+    assert np.array_equal(few.axial_force_n[0], few.axial_force_n[2])
+    np.testing.assert_allclose(few.axial_force_n, many.axial_force_n[:3], rtol=0, atol=1e-12)
     assert np.array_equal(many.axial_force_n[0], many.axial_force_n[1])
     assert np.array_equal(many.axial_force_n[0], many.axial_force_n[2])
     np.testing.assert_allclose(many.axial_force_n[0], single.axial_force_n[0], rtol=0, atol=1e-12)
