@@ -50,6 +50,8 @@ class MoveResult:
     target: Pose | None
     duration_s: float
     timeout_s: float
+    #: True when waited for and the TCP ended within 0.1 mm of the target (False: stopped early, or not waited).
+    completed: bool = False
 
 
 class UR5:
@@ -330,9 +332,11 @@ class UR5:
 
     def _finish(self, seq: int, target: Pose | None, t_out: float, wait: bool, what: str) -> MoveResult:
         t0 = time.monotonic()
-        if wait:
-            self.wait_motion_done(t_out, seq=seq, what=what)
-        return MoveResult(seq, target, time.monotonic() - t0, t_out)
+        if not wait:
+            return MoveResult(seq, target, 0.0, t_out)
+        state = self.wait_motion_done(t_out, seq=seq, what=what)
+        reached = target is not None and float(np.linalg.norm(state.tcp_pose.position - target.position)) < 1e-4
+        return MoveResult(seq, target, time.monotonic() - t0, t_out, reached)
 
     def stop(self, decel_m_s2: float = DEFAULT_STOP_DECEL) -> None:
         """Decelerate the arm to rest.  Safe from any thread; returns at once (does not wait for rest).
@@ -370,17 +374,18 @@ class UR5:
             raise
 
     def _wait(self, pred: Callable[[RobotState], bool], timeout: float, what: str,
-              check_program: bool = True) -> RobotState:
+              check_program: bool = True, check_safety: bool = True) -> RobotState:
         deadline = time.monotonic() + timeout
         with self._cond:
             while True:
                 s = self._latest
-                if s is not None:
+                if s is not None and check_safety:
                     if s.protective_stopped:
                         raise DeviceFault(f"UR at {self.host}: protective stop ({what}); inspect the cause, then "
                                           f"recover_protective_stop(){self._last_messages()}")
                     if s.emergency_stopped:
                         raise DeviceFault(f"UR at {self.host}: emergency stop ({what}){self._last_messages()}")
+                if s is not None:
                     if pred(s):
                         return s
                     if check_program and s.runtime_state != RuntimeState.PLAYING:
@@ -416,7 +421,7 @@ class UR5:
                                           f"({err})") from err
                 time.sleep(0.25)  # the controller refuses for 5 s after the stop: poll, there is no event
         self._wait(lambda s: not s.protective_stopped, max(1.0, deadline - time.monotonic()),
-                   "protective stop release not seen on RTDE", check_program=False)
+                   "protective stop release not seen on RTDE", check_program=False, check_safety=False)
         self.start_program()
 
     # --- closing -----------------------------------------------------------------------------------------------

@@ -1,0 +1,267 @@
+"""The UR5 facade end to end against the controller double: insertion speed, stop, watchdog, safety, reconnect."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+from conftest import make_ur5
+
+from pcnl_rig.drivers.ur import control_program as cp
+from pcnl_rig.drivers.ur import rtde_codec as c
+from pcnl_rig.drivers.ur.ur5 import UR5
+from pcnl_rig.errors import DeviceFault, RigTimeoutError
+from pcnl_rig.records import Pose, RobotState
+from pcnl_rig.sim_doubles.ur import URControllerDouble, URFaults
+from pcnl_rig.timebase import monotonic_ns
+
+
+def _speed(s: RobotState) -> float:
+    return float(np.linalg.norm(s.tcp_speed[:3]))
+
+
+def _wait_until(pred: object, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():  # type: ignore[operator]
+            return True
+        time.sleep(0.005)  # polling the double's state from outside: it has no event for "at rest"
+    return False
+
+
+@pytest.mark.parametrize("hz", [125.0, 500.0])
+def test_constant_speed_insertion_is_within_one_percent(hz: float) -> None:
+    with URControllerDouble(frequency_hz=hz) as d, make_ur5(d) as ur:
+        states: list[RobotState] = []
+        ur.subscribe(states.append)
+        start = ur.latest_state
+        assert start is not None
+        result = ur.insert(0.03, 0.02, 0.5)
+        assert result.completed
+        axis = start.tcp_pose.tool_z()
+        p0 = start.tcp_pose.position
+        depth = [float((s.tcp_pose.position - p0) @ axis) for s in states]
+        # Constant phase: well past the 0.4 mm ramp at each end.
+        cruise = [(s, x) for s, x in zip(states, depth, strict=True) if 0.004 < x < 0.026]
+        (s1, x1), (s2, x2) = cruise[0], cruise[-1]
+        by_controller = (x2 - x1) / (s2.controller_time_s - s1.controller_time_s)
+        assert by_controller == pytest.approx(0.02, rel=0.01)
+        reported = [_speed(s) for s, _ in cruise]
+        assert min(reported) == pytest.approx(0.02, rel=0.01) and max(reported) == pytest.approx(0.02, rel=0.01)
+        # The needle went straight down its own axis, and ended at the commanded depth.
+        end = states[-1].tcp_pose
+        assert float((end.position - p0) @ axis) == pytest.approx(0.03, abs=1e-5)
+        assert float(np.linalg.norm(np.cross(end.position - p0, axis))) < 1e-6
+
+
+def test_stop_latency_and_deceleration(ur5: UR5, double: URControllerDouble) -> None:
+    states: list[RobotState] = []
+    ur5.subscribe(states.append)
+    ur5.insert(0.15, 0.05, 1.0, wait=False)
+    assert _wait_until(lambda: ur5.latest_state is not None and _speed(ur5.latest_state) > 0.0499, 5)
+    t_stop = monotonic_ns()
+    ur5.stop(decel_m_s2=2.0)
+    done = ur5.wait_motion_done(5)
+    after = [s for s in states if s.t_mono_ns > t_stop]
+    first_slower = next(s for s in after if _speed(s) < 0.0499)
+    latency_s = (first_slower.t_mono_ns - t_stop) / 1e9
+    # A few 2 ms cycles on a quiet machine; generous here because the test machine is shared.
+    assert latency_s < 0.25
+    # It decelerated at the commanded rate: from 50 mm/s at 2 m/s² takes 25 ms of controller time.
+    rest = next(s for s in after if _speed(s) == 0.0)
+    assert rest.controller_time_s - first_slower.controller_time_s == pytest.approx(0.025, abs=0.005)
+    assert _speed(done) == 0.0 and not double.is_moving
+
+
+def test_stop_from_another_thread_ends_a_waiting_insert(ur5: UR5) -> None:
+    timer = threading.Timer(0.3, ur5.stop)
+    timer.start()
+    result = ur5.insert(0.05, 0.02, 0.5, wait=True)
+    timer.join()
+    assert not result.completed
+    assert result.duration_s < 2.0
+
+
+def _raw_program_client(d: URControllerDouble, layout: cp.ProgramLayout) -> tuple[object, c.Recipe]:
+    """A bare client: RTDE inputs set up by hand, the control program sent over a plain socket."""
+    import socket
+
+    s = socket.create_connection(("127.0.0.1", d.rtde_port))
+    framer = c.Framer()
+
+    def ask(msg: c.Message) -> c.Message:
+        s.sendall(c.encode(msg))
+        while True:
+            frames = framer.feed(s.recv(65536))
+            if frames:
+                return c.decode_from_controller(*frames[0])
+
+    ask(c.RequestProtocolVersion(2))
+    ask(c.SetupOutputs(("timestamp",), 125.0))
+    reply = ask(c.SetupInputs(layout.input_names()))
+    assert isinstance(reply, c.SetupReply)
+    recipe = c.Recipe(layout.input_names(), reply.types, reply.recipe_id)
+    s.sendall(c.encode(c.DataPackage(recipe.recipe_id, recipe.pack([0, 0] + [0.0] * 8))))
+    with socket.create_connection(("127.0.0.1", d.secondary_port)) as sec:
+        sec.sendall(cp.render(layout).encode())
+    return s, recipe
+
+
+def test_watchdog_stops_the_arm_when_the_host_socket_closes(double: URControllerDouble) -> None:
+    layout = cp.ProgramLayout(24, 10.0)
+    sock, recipe = _raw_program_client(double, layout)
+    assert _wait_until(lambda: double.program_running, 5)
+    target = double.tcp_pose.translated([0.0, 0.0, -0.2])
+    keep = sock.sendall  # type: ignore[attr-defined]
+    keep(c.encode(c.DataPackage(recipe.recipe_id, recipe.pack([cp.CMD_MOVEL, 1, *target.as_list(), 1.0, 0.05]))))
+    assert _wait_until(lambda: float(np.linalg.norm(double.tcp_speed[:3])) > 0.049, 5)
+    t0 = time.monotonic()
+    sock.close()  # type: ignore[attr-defined]
+    assert _wait_until(lambda: not double.is_moving, 5)
+    elapsed = time.monotonic() - t0
+    # Watchdog period (0.1 s) + deceleration at the program-stop rate (0.05 / 2 = 25 ms), plus scheduling slack.
+    assert elapsed < 0.1 + 0.025 + 0.3
+    assert not double.program_running
+
+
+_CHILD = """
+import sys, time
+from pcnl_rig.drivers.ur.ur5 import UR5
+ur = UR5("127.0.0.1", rtde_port={rtde}, dashboard_port={dash}, secondary_port={sec}, frequency_hz=500.0,
+         watchdog_min_hz=10.0)
+ur.connect()
+ur.insert(0.2, 0.05, 1.0, wait=False)
+print("moving", flush=True)
+time.sleep(60)
+"""
+
+
+def test_watchdog_stops_the_arm_when_the_client_process_is_killed(double: URControllerDouble) -> None:
+    code = _CHILD.format(rtde=double.rtde_port, dash=double.dashboard_port, sec=double.secondary_port)
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout is not None
+        assert child.stdout.readline().strip() == "moving"
+        assert _wait_until(lambda: float(np.linalg.norm(double.tcp_speed[:3])) > 0.049, 5)
+        t0 = time.monotonic()
+        child.kill()
+        child.wait(5)
+        assert _wait_until(lambda: not double.is_moving, 5)
+        elapsed = time.monotonic() - t0
+    finally:
+        child.kill()
+        child.wait(5)
+    assert elapsed < 0.1 + 0.025 + 0.3
+    assert not double.program_running
+
+
+def test_protective_stop_is_detected_reported_and_recovered(ur5: UR5, double: URControllerDouble) -> None:
+    timer = threading.Timer(0.3, double.inject_protective_stop)
+    timer.start()
+    with pytest.raises(DeviceFault, match="protective stop"):
+        ur5.insert(0.05, 0.01, 0.5)
+    timer.join()
+    assert ur5.protective_stopped and not double.is_moving
+    with pytest.raises(DeviceFault, match="protective-stopped"):
+        ur5.insert(0.01, 0.01, 0.5)
+    t0 = time.monotonic()
+    ur5.recover_protective_stop(timeout=20)
+    # The controller refuses the unlock for 5 s after the stop.
+    assert time.monotonic() - t0 > 4.0
+    assert not ur5.protective_stopped and ur5.program_running
+    assert ur5.insert(0.002, 0.01, 0.5).completed
+
+
+class _GelStub:
+    """A stiff surface 10 mm below the start: force grows with depth."""
+
+    def __init__(self, surface_z: float, stiffness: float) -> None:
+        self.surface_z = surface_z
+        self.stiffness = stiffness
+        self.z = surface_z + 1.0
+
+    def set_tcp(self, t_mono_ns: int, pose: Pose, tcp_speed: tuple[float, ...]) -> None:
+        self.z = pose.z
+
+    def tool_force_n(self) -> float:
+        return max(0.0, self.surface_z - self.z) * self.stiffness
+
+
+def test_contact_force_over_the_limit_protective_stops() -> None:
+    start_z = 0.3
+    world = _GelStub(start_z - 0.01, 10_000.0)  # 150 N at 15 mm into the gel
+    with URControllerDouble(world, frequency_hz=500.0, protective_stop_force_n=150.0) as d, make_ur5(d) as ur:
+        with pytest.raises(DeviceFault, match="protective stop"):
+            ur.insert(0.05, 0.02, 0.5)
+        depth = (start_z - 0.01) - d.tcp_pose.z
+        assert 0.015 <= depth < 0.017  # stopped just past the limit (5 m/s² safety deceleration)
+        assert any("exceeds the limit" in m.message for m in ur.messages)
+
+
+def test_reconnect_after_a_dropped_connection(ur5: UR5, double: URControllerDouble) -> None:
+    double.drop_connections()
+    t = monotonic_ns()
+    ur5.rtde.wait_for_package(t, 10)
+    assert ur5.rtde.reconnects >= 1
+    # Motion works again (the control program is restarted if the watchdog ended it while the link was down).
+    assert ur5.insert(0.003, 0.01, 0.5).completed
+
+
+def test_local_control_is_refused_with_a_clear_error(double: URControllerDouble) -> None:
+    double.set_remote_control(False)
+    with pytest.raises(DeviceFault, match="local control"):
+        make_ur5(double).connect()
+
+
+def test_powered_off_robot_needs_power_on() -> None:
+    with URControllerDouble(frequency_hz=500.0, powered=False) as d:
+        with pytest.raises(DeviceFault, match="POWER_OFF"):
+            make_ur5(d).connect()
+        with make_ur5(d, power_on=True) as ur:
+            assert ur.latest_state is not None and ur.latest_state.robot_mode == 7
+            assert ur.insert(0.002, 0.01, 0.5).completed
+
+
+def test_forward_kinematics_matches_the_controller_pose(ur5: UR5) -> None:
+    ur5.move_linear(Pose(0.35, 0.05, 0.25, 2.9, 0.3, 0.1), 0.2, 1.0)
+    s = ur5.latest_state
+    assert s is not None
+    fk = ur5.forward_kinematics(s.q)
+    assert np.allclose(fk.position, s.tcp_pose.position, atol=1e-6)
+    assert np.allclose(fk.rotation_matrix(), s.tcp_pose.rotation_matrix(), atol=1e-6)
+    assert np.allclose(s.tcp_pose.as_list(), [0.35, 0.05, 0.25, 2.9, 0.3, 0.1], atol=1e-6)
+
+
+def test_timeout_raises_and_stops_the_arm(ur5: UR5, double: URControllerDouble) -> None:
+    with pytest.raises(RigTimeoutError, match="within 0.2 s"):
+        ur5.insert(0.1, 0.01, 0.5, timeout=0.2)
+    assert _wait_until(lambda: not double.is_moving, 2)
+
+
+def test_close_stops_motion_and_ends_the_program(double: URControllerDouble) -> None:
+    ur = make_ur5(double)
+    ur.connect()
+    ur.insert(0.1, 0.02, 0.5, wait=False)
+    assert _wait_until(lambda: double.is_moving, 5)
+    ur.close()
+    assert not double.is_moving and not double.program_running
+
+
+def test_bad_motion_arguments_are_refused_before_anything_moves(ur5: UR5, double: URControllerDouble) -> None:
+    from pcnl_rig.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="speed"):
+        ur5.insert(0.01, 5.0, 0.5)
+    with pytest.raises(ConfigError, match="depth"):
+        ur5.insert(float("nan"), 0.01, 0.5)
+    assert not double.is_moving
+
+
+def test_scheduled_faults_are_seeded_and_survivable() -> None:
+    faults = URFaults(late_probability=0.05, late_max_cycles=3)
+    with URControllerDouble(frequency_hz=500.0, faults=faults, seed=3) as d, make_ur5(d) as ur:
+        assert ur.insert(0.01, 0.02, 0.5).completed
