@@ -237,7 +237,7 @@ def test_forward_kinematics_matches_the_controller_pose(ur5: UR5) -> None:
 
 
 def test_timeout_raises_and_stops_the_arm(ur5: UR5, double: URControllerDouble) -> None:
-    with pytest.raises(RigTimeoutError, match="within 0.2 s"):
+    with pytest.raises(RigTimeoutError, match=r"within 0\.2 s"):
         ur5.insert(0.1, 0.01, 0.5, timeout=0.2)
     assert _wait_until(lambda: not double.is_moving, 2)
 
