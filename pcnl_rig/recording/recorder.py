@@ -21,7 +21,7 @@ import uuid
 import weakref
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal, Protocol
@@ -95,7 +95,6 @@ class RecorderStats:
     fsyncs: int
     error: str = ""
     view_error: str = ""
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def dropped_total(self) -> int:
@@ -104,6 +103,10 @@ class RecorderStats:
 
 class Recorder:
     """Records one run to one MCAP file; a context manager.
+
+    The ``record_*``, ``event``, ``phase`` and ``log`` helpers may be called from any thread and never wait for the
+    disk.  Suggested ``run_start`` keys: ``run_id``, ``operator``, ``protocol_name``, ``protocol_hash``, ``rig``,
+    ``gel_batch``, ``sensor`` (identity and zero offsets), ``robot``; any JSON-able value is kept with its type.
 
     :param path: the ``.mcap`` file to create (parents are created; an existing file is never overwritten).
     :param run_start: run metadata (run id, operator, protocol name and hash, rig, gel batch, sensor identity and
@@ -120,7 +123,8 @@ class Recorder:
                  flush_interval_s: float = 1.0, view: LiveView | None = None, chunk_size: int = 1024 * 1024,
                  compression: Literal["zstd", "lz4", "none"] = "zstd") -> None:
         if queue_size < 1 or flush_interval_s <= 0:
-            raise ValueError("queue_size must be ≥ 1 and flush_interval_s > 0")
+            raise RecordingError(f"queue_size must be ≥ 1 and flush_interval_s > 0 (got {queue_size}, "
+                                 f"{flush_interval_s})")
         self.path = Path(path)
         self._capacity = queue_size
         self._flush_interval_ns = int(flush_interval_s * 1e9)
