@@ -156,6 +156,40 @@ class _Problem:
     def residual(self, p: np.ndarray) -> np.ndarray:
         return np.concatenate([self.block_residual(p, b) for b in self.blocks])
 
+    def _block_jacobian(self, p: np.ndarray, b: _Block) -> np.ndarray:
+        jac = np.zeros((b.depth.size, p.size))
+        x0_col = self.n_shared + b.run
+        raw = b.depth - p[x0_col]
+        inside = raw > 0
+        x = np.where(inside, raw, 0.0)
+        g = self._get
+
+        def put(name: str, col: np.ndarray) -> None:
+            i = self.idx.get(name)
+            if i is not None:
+                jac[:, i] = col
+
+        if b.stage == "contact":
+            put("a1_n_per_mm", x)
+            put("a2_n_per_mm2", x * x)
+            slope = g(p, "a1_n_per_mm") + 2 * g(p, "a2_n_per_mm2") * x
+        elif b.stage == "advance":
+            put("cutting_force_n", np.ones_like(x))
+            put("friction_n_per_mm", x)
+            put("damping_n_s_per_mm2", b.speed * x)
+            slope = g(p, "friction_n_per_mm") + g(p, "damping_n_s_per_mm2") * b.speed
+        else:
+            put("retract_friction_n_per_mm", -x)
+            put("retract_damping_n_s_per_mm2", -b.speed * x)
+            slope = -(g(p, "retract_friction_n_per_mm") + g(p, "retract_damping_n_s_per_mm2") * b.speed)
+        jac[:, x0_col] = -slope * inside
+        jac[:, self.n_shared + self.n_runs + b.run] = 1.0
+        return b.weight * jac
+
+    def jacobian(self, p: np.ndarray) -> np.ndarray:
+        """Analytic Jacobian of :meth:`residual` (the model is piecewise polynomial in p)."""
+        return np.vstack([self._block_jacobian(p, b) for b in self.blocks])
+
 
 def _blocks(data: list[_RunData], lead_mm: float) -> list[_Block]:
     out: list[_Block] = []
@@ -195,8 +229,8 @@ def _initial(problem: _Problem, data: list[_RunData]) -> np.ndarray:
 
 def _solve(problem: _Problem, p0: np.ndarray, bounds: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     try:
-        res = optimize.least_squares(problem.residual, np.clip(p0, bounds[0], bounds[1]), method="trf",
-                                     bounds=bounds, x_scale="jac")
+        res = optimize.least_squares(problem.residual, np.clip(p0, bounds[0], bounds[1]), jac=problem.jacobian,
+                                     method="trf", bounds=bounds, x_scale="jac")
     except ValueError as err:
         raise RigError(f"fit: least squares failed ({err})") from err
     if not res.success:
@@ -262,7 +296,7 @@ def fit_okamura(traces: Sequence[NeedleTrace], options: SegmentOptions | None = 
     p = _solve(problem, p, (lo, hi))
     rms = _reweight(problem, p)
     r = problem.residual(p)
-    jac = _jacobian(problem, p)
+    jac = problem.jacobian(p)
     n, m = r.size, p.size
     if n <= m:
         raise RigError(f"fit: {n} samples for {m} parameters; need more data")
@@ -300,18 +334,6 @@ def fit_okamura(traces: Sequence[NeedleTrace], options: SegmentOptions | None = 
              "friction_n_per_mm", "damping_n_s_per_mm2", "retract_friction_n_per_mm", "retract_damping_n_s_per_mm2")
     return OkamuraFit(params=params, estimates={o: estimates[o] for o in order}, runs=tuple(t.name for t in traces),
                       contact_depths_mm=contact, residual_rms_n=rms, n_samples=counts, notes=tuple(notes))
-
-
-def _jacobian(problem: _Problem, p: np.ndarray) -> np.ndarray:
-    """Forward-difference Jacobian of the weighted residuals (the residuals are piecewise polynomial in p)."""
-    r0 = problem.residual(p)
-    jac = np.empty((r0.size, p.size))
-    for j in range(p.size):
-        h = 1e-6 * max(1.0, abs(p[j]))
-        q = p.copy()
-        q[j] += h
-        jac[:, j] = (problem.residual(q) - r0) / h
-    return jac
 
 
 def _puncture(data: list[_RunData], problem: _Problem, p: np.ndarray, cov: np.ndarray, dof: float,

@@ -1,0 +1,78 @@
+"""CSV import into the same Run object as an MCAP, with column mapping and units."""
+
+from __future__ import annotations
+
+import gzip
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pcnl_rig.analysis.csv_import import CsvMapping, import_csv, load_any
+from pcnl_rig.analysis.trace import trace_from_run
+from pcnl_rig.errors import ConfigError, RigError
+from pcnl_rig.recording import Run
+
+from analysis_helpers import LIVER
+
+
+def _write(path: Path, t: np.ndarray, d: np.ndarray, f: np.ndarray, names: tuple[str, str, str]) -> Path:
+    pd.DataFrame({names[0]: t, names[1]: d, names[2]: f}).to_csv(path, index=False)
+    return path
+
+
+def test_columns_units_and_sign_are_applied(tmp_path: Path) -> None:
+    t_ms = np.arange(0, 2000, 2.0) + 500.0  # ms, not starting at 0
+    d_m = np.linspace(0, 0.01, t_ms.size)  # m
+    f_mn = -np.linspace(0, 800, t_ms.size)  # mN, negative while inserting
+    path = _write(tmp_path / "x.csv", t_ms, d_m, f_mn, ("Time", "Pos", "Fx"))
+    mapping = CsvMapping.from_cli("Time,Pos,Fx", "ms,m,mN", force_sign=-1.0)
+    run = import_csv(path, mapping)
+    assert isinstance(run, Run)
+    needle = run.topics["/needle"]
+    assert needle.index.name == "t_s"
+    assert needle.index[0] == 0.0 and needle.index[-1] == pytest.approx(1.998)
+    assert needle["depth_mm"].iloc[-1] == pytest.approx(10.0)
+    assert needle["axial_force_n"].iloc[-1] == pytest.approx(0.8)
+    assert needle["velocity_mm_s"].iloc[len(needle) // 2] == pytest.approx(10.0 / 1.998, rel=1e-3)
+    assert run.metadata["run_start"]["source_file"] == str(path)
+    assert run.status == "success"
+
+
+def test_missing_column_names_what_the_file_has(tmp_path: Path) -> None:
+    path = _write(tmp_path / "y.csv", np.arange(20.0), np.arange(20.0), np.arange(20.0), ("t", "x", "F"))
+    with pytest.raises(ConfigError, match=r"columns in the file: t, x, F"):
+        import_csv(path)
+
+
+def test_bad_options_and_files_are_reported(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="unit 'furlong'"):
+        CsvMapping.from_cli(None, "s,furlong,N")
+    with pytest.raises(ConfigError, match="three comma-separated"):
+        CsvMapping.from_cli("a,b", None)
+    with pytest.raises(RigError, match="not found"):
+        import_csv(tmp_path / "nope.csv")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time_s,displacement_mm,force_N\n" + "1,2,x\n" * 20)
+    with pytest.raises(RigError, match="non-numeric"):
+        import_csv(bad)
+
+
+def test_gzip_and_suffix_dispatch(tmp_path: Path) -> None:
+    t = np.arange(0, 1, 0.01)
+    raw = pd.DataFrame({"time_s": t, "displacement_mm": 5 * t, "force_N": t}).to_csv(index=False).encode()
+    path = tmp_path / "z.csv.gz"
+    path.write_bytes(gzip.compress(raw))
+    run = load_any(path)
+    assert len(run.topics["/needle"]) == t.size
+
+
+def test_liver_file_imports_as_described_in_its_readme() -> None:
+    run = import_csv(LIVER / "liver1_insertion00.csv.gz")
+    tr = trace_from_run(run)
+    assert tr.sample_rate_hz == pytest.approx(1000.0, rel=1e-3)
+    assert 84.0 < tr.depth_mm.max() < 86.0
+    assert 1.1 <= tr.force_n.max() <= 3.4 + 0.05
+    assert -1.9 <= tr.force_n.min() <= -0.9
+    assert np.median(tr.velocity_mm_s[tr.velocity_mm_s > 1.0]) == pytest.approx(5.0, rel=0.02)

@@ -1,0 +1,86 @@
+"""The fit recovers known parameters within its confidence intervals (synthetic data with known truth)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pcnl_rig.analysis.fitting import fit_okamura
+from pcnl_rig.analysis.okamura import OkamuraParams
+from pcnl_rig.analysis.params_map import from_model_params, to_model_params
+from pcnl_rig.analysis.synthetic import synthetic_trace
+from pcnl_rig.errors import RigError
+from pcnl_rig.model import preset
+
+from analysis_helpers import model_trace
+
+# Okamura et al. 2004's bovine-liver values (N, mm, s), with velocity terms so that several speeds identify them.
+TRUTH = OkamuraParams(a1_n_per_mm=0.048, a2_n_per_mm2=0.0061, puncture_force_n=2.5, cutting_force_n=0.94,
+                      friction_n_per_mm=0.0106, damping_n_s_per_mm2=0.002, retract_friction_n_per_mm=0.012,
+                      retract_damping_n_s_per_mm2=0.001)
+FITTED = ("a1_n_per_mm", "a2_n_per_mm2", "puncture_force_n", "cutting_force_n", "friction_n_per_mm",
+          "damping_n_s_per_mm2", "retract_friction_n_per_mm", "retract_damping_n_s_per_mm2")
+
+
+def _series(seed: int, fs_hz: float = 500.0) -> list:
+    cases = [(2.0, 0.0), (5.0, 0.3), (10.0, -0.2), (20.0, 0.1)]
+    return [synthetic_trace(TRUTH, speed, 40.0, contact_mm=c, noise_n=0.02, seed=100 * seed + i, name=f"s{i}",
+                            fs_hz=fs_hz)
+            for i, (speed, c) in enumerate(cases)]
+
+
+def test_fit_recovers_known_parameters_within_ci() -> None:
+    fit = fit_okamura(_series(seed=1))
+    for name in FITTED:
+        e = fit.estimates[name]
+        assert e.fitted, name
+        assert e.ci_low < e.ci_high, name
+        assert e.contains(getattr(TRUTH, name)), (name, e, getattr(TRUTH, name))
+    # The nuisance contact depths come back too (to a few hundredths of a mm).
+    for name, true_c in zip(("s0", "s1", "s2", "s3"), (0.0, 0.3, -0.2, 0.1), strict=True):
+        assert fit.contact_depths_mm[name] == pytest.approx(true_c, abs=0.1)
+
+
+def test_confidence_intervals_have_about_nominal_coverage() -> None:
+    # Over 8 independent series x 8 parameters, a 95 % interval should miss about 3 times; allow up to 8.
+    misses = 0
+    for seed in range(8):
+        fit = fit_okamura(_series(seed=10 + seed, fs_hz=250.0))
+        misses += sum(not fit.estimates[n].contains(getattr(TRUTH, n)) for n in FITTED)
+    assert misses <= 8
+
+
+def test_one_speed_fixes_velocity_terms_and_says_so() -> None:
+    traces = [synthetic_trace(TRUTH, 5.0, 40.0, contact_mm=0.1 * i, seed=i, name=f"r{i}") for i in range(3)]
+    fit = fit_okamura(traces)
+    assert not fit.estimates["damping_n_s_per_mm2"].fitted
+    assert any("one speed" in n for n in fit.notes)
+    # The friction then carries the velocity part at that speed: C_p + b_p·v.
+    combined = TRUTH.friction_n_per_mm + TRUTH.damping_n_s_per_mm2 * 5.0
+    assert fit.estimates["friction_n_per_mm"].value == pytest.approx(combined, rel=0.02)
+
+
+def test_fit_without_puncture_is_refused() -> None:
+    soft = OkamuraParams(0.05, 0.0, 100.0, 0.5, 0.01)  # threshold never reached
+    with pytest.raises(RigError, match="no puncture"):
+        fit_okamura([synthetic_trace(soft, 5.0, 20.0)])
+
+
+def test_fit_of_model_runs_gives_back_the_model_parameters() -> None:
+    base = preset("gel10")
+    traces = [model_trace(base, speed, 50.0, seed=i, name=f"m{i}") for i, speed in enumerate((2.0, 5.0, 10.0, 20.0))]
+    fit = fit_okamura(traces)
+    truth = from_model_params(base)
+    for name in ("cutting_force_n", "friction_n_per_mm", "damping_n_s_per_mm2", "retract_friction_n_per_mm",
+                 "retract_damping_n_s_per_mm2"):
+        assert fit.estimates[name].value == pytest.approx(getattr(truth, name), rel=0.05), name
+    # The measured peak includes the tip's contact damping and friction, so it sits a little above the model's
+    # elastic threshold.
+    assert truth.puncture_force_n <= fit.estimates["puncture_force_n"].value <= 1.1 * truth.puncture_force_n
+    params = to_model_params(fit.params, base, max_depth_mm=50.0)
+    layer, ref = params.tissue.layers[0], base.tissue.layers[0]
+    assert layer.cutting_force_n == pytest.approx(ref.cutting_force_n, rel=0.05)
+    assert layer.friction_coulomb_pos_n_m == pytest.approx(ref.friction_coulomb_pos_n_m, rel=0.05)
+    assert layer.friction_viscous_pos_n_s_m2 == pytest.approx(ref.friction_viscous_pos_n_s_m2, rel=0.05)
+    assert layer.contact_stiffness / layer.stiffness == pytest.approx(ref.contact_stiffness / ref.stiffness)
+    assert np.isclose(layer.thickness_m, max(ref.thickness_m, 0.055))

@@ -1,0 +1,68 @@
+"""Phase segmentation on synthetic insertions with known contact and puncture."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pcnl_rig.analysis.okamura import OkamuraParams
+from pcnl_rig.analysis.phases import Phase, SegmentOptions, segment
+from pcnl_rig.analysis.synthetic import synthetic_trace
+from pcnl_rig.analysis.trace import NeedleTrace
+from pcnl_rig.errors import RigError
+
+P = OkamuraParams(a1_n_per_mm=0.2, a2_n_per_mm2=0.0, puncture_force_n=1.5, cutting_force_n=0.4,
+                  friction_n_per_mm=0.02, retract_friction_n_per_mm=0.02)
+
+
+def test_phases_follow_each_other_in_order() -> None:
+    tr = synthetic_trace(P, 5.0, 30.0, contact_mm=1.0, noise_n=0.01, seed=3)
+    seg = segment(tr)
+    order = [Phase.APPROACH, Phase.CONTACT, Phase.PUNCTURE, Phase.ADVANCE, Phase.DWELL, Phase.RETRACTION,
+             Phase.WITHDRAWN]
+    seen = [Phase(seg.labels[0])]
+    for lab in seg.labels[1:]:
+        if Phase(lab) != seen[-1]:
+            seen.append(Phase(lab))
+    assert seen == order
+
+
+def test_contact_and_puncture_land_where_they_were_put() -> None:
+    tr = synthetic_trace(P, 5.0, 30.0, contact_mm=1.0, noise_n=0.01, seed=4)
+    seg = segment(tr)
+    # Contact is detected once the force leaves the noise band: late by at most threshold / stiffness.
+    assert 1.0 <= seg.contact_depth_mm <= 1.0 + 0.06 / P.a1_n_per_mm + 0.05
+    assert len(seg.punctures) == 1
+    p = seg.punctures[0]
+    assert p.depth_mm == pytest.approx(1.0 + P.puncture_travel_mm(), abs=0.05)
+    assert p.force_n == pytest.approx(P.puncture_force_n, abs=0.05)
+    assert p.drop_n == pytest.approx(P.puncture_force_n - P.cutting_force_n - P.friction_n_per_mm * 7.5, abs=0.1)
+    assert seg.speed_mm_s == pytest.approx(5.0, rel=0.01)
+
+
+def test_slow_relaxation_and_end_of_stroke_are_not_punctures() -> None:
+    # A force that sags slowly over 10 mm (relaxation, not a puncture), then falls as the arm stops.
+    t = np.arange(0, 8, 0.002)
+    depth = np.clip(5.0 * (t - 0.5), -1.0, 30.0)
+    v = np.gradient(depth, t)
+    f = np.where(depth > 0, 0.05 * depth, 0.0)
+    f = np.where(depth > 15, 0.75 - 0.03 * (depth - 15), f)
+    f = np.where(v < 1.0, f * np.exp(-(t - 6.5).clip(0) * 5), f)
+    seg = segment(NeedleTrace("sag", t, depth, v, f))
+    assert seg.punctures == ()
+    assert seg.first_puncture is None
+    assert not seg.mask(Phase.ADVANCE).any()
+
+
+def test_threshold_options_change_what_counts() -> None:
+    tr = synthetic_trace(P, 5.0, 30.0, contact_mm=1.0, noise_n=0.01, seed=5)
+    assert len(segment(tr, SegmentOptions(puncture_drop_n=5.0)).punctures) == 0
+
+
+def test_trace_that_never_moves_or_touches_is_refused() -> None:
+    t = np.linspace(0, 1, 200)
+    with pytest.raises(RigError, match="never advances"):
+        segment(NeedleTrace("still", t, np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)))
+    depth = 5 * t
+    with pytest.raises(RigError, match="no tissue contact"):
+        segment(NeedleTrace("air", t, depth, np.full_like(t, 5.0), np.zeros_like(t)))
