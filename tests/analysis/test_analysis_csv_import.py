@@ -8,13 +8,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from analysis_helpers import LIVER
 
 from pcnl_rig.analysis.csv_import import CsvMapping, import_csv, load_any
 from pcnl_rig.analysis.trace import trace_from_run
 from pcnl_rig.errors import ConfigError, RigError
 from pcnl_rig.recording import Run
-
-from analysis_helpers import LIVER
 
 
 def _write(path: Path, t: np.ndarray, d: np.ndarray, f: np.ndarray, names: tuple[str, str, str]) -> Path:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from analysis_helpers import model_trace
 
 from pcnl_rig.analysis.fitting import fit_okamura
 from pcnl_rig.analysis.okamura import OkamuraParams
@@ -11,8 +12,6 @@ from pcnl_rig.analysis.params_map import from_model_params, to_model_params
 from pcnl_rig.analysis.synthetic import synthetic_trace
 from pcnl_rig.errors import RigError
 from pcnl_rig.model import preset
-
-from analysis_helpers import model_trace
 
 # Okamura et al. 2004's bovine-liver values (N, mm, s), with velocity terms so that several speeds identify them.
 TRUTH = OkamuraParams(a1_n_per_mm=0.048, a2_n_per_mm2=0.0061, puncture_force_n=2.5, cutting_force_n=0.94,

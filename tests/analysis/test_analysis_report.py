@@ -8,14 +8,13 @@ import re
 from pathlib import Path
 
 import pytest
+from analysis_helpers import write_demo_run
 
 from pcnl_rig.analysis.compare import compare_run
 from pcnl_rig.analysis.predict import ModelPredictor, RecordedPredictor
 from pcnl_rig.analysis.report import write_report
 from pcnl_rig.model import preset
 from pcnl_rig.recording import load_run
-
-from analysis_helpers import write_demo_run
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
