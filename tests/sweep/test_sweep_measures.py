@@ -156,3 +156,27 @@ def test_long_table_and_matrix_shapes() -> None:
     assert list(matrix.columns) == list(MEASURES)
     assert matrix.loc["b", "pearson"] < -0.9
     assert matrix.loc["a", "pearson"] == pytest.approx(stats.pearsonr(samples["a"], outputs["y2"]).statistic)
+
+
+def test_rank_measures_ignore_monotonic_transforms_and_all_flip_with_the_output() -> None:
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    @settings(max_examples=25, deadline=None, derandomize=True)
+    @given(seed=st.integers(0, 2**32 - 1), n=st.integers(12, 80))
+    def check(seed: int, n: int) -> None:
+        rng = np.random.default_rng(seed)
+        x = rng.uniform(size=(n, 3))
+        y = x[:, 0] - 0.5 * x[:, 1] + 0.3 * rng.normal(size=n)
+        base = measures_for_output(x, y)
+        warped = measures_for_output(x, np.exp(3.0 * y) + 7.0)   # strictly increasing: same ranks
+        flipped = measures_for_output(x, -y)
+        for m in ("spearman", "kendall", "rsrc", "prcc"):
+            np.testing.assert_allclose(warped[m][0], base[m][0], atol=1e-9)
+        for m in MEASURES:
+            np.testing.assert_allclose(flipped[m][0], -base[m][0], atol=1e-9)
+            finite = base[m][0][np.isfinite(base[m][0])]
+            if m in ("pearson", "spearman", "kendall", "pcc", "prcc"):
+                assert np.all(np.abs(finite) <= 1.0 + 1e-12)
+
+    check()
