@@ -87,6 +87,9 @@ class RerunSink:
         self._needle_length_m = needle_length_m
         self._memory_limit = memory_limit
         self._rec: Any = None
+        self._starts = 0
+        #: Every .rrd file this sink has written (one per recording it was started for).
+        self.saved_paths: list[Path] = []
         self._anchor_ns = 0
         self._first_buffered_ns: int | None = None
         self._buf: dict[str, list[Any]] = {k: [] for k in ("wrench", "needle", "pred", "robot", "event")}
@@ -103,8 +106,13 @@ class RerunSink:
         try:
             rec = rr.RecordingStream(self._app, recording_id=run_id or None)
             if self.save_path is not None:
-                self.save_path.parent.mkdir(parents=True, exist_ok=True)
-                rec.save(str(self.save_path))
+                # One sink may serve several recordings in turn (a series of trials): one file each, never overwritten.
+                target = self.save_path
+                if self._starts:
+                    target = target.with_name(f"{target.stem}-{run_id or self._starts}{target.suffix}")
+                target.parent.mkdir(parents=True, exist_ok=True)
+                rec.save(str(target))
+                self.saved_paths.append(target)
             elif self._spawn:
                 rec.spawn(memory_limit=self._memory_limit)
             else:
@@ -113,6 +121,7 @@ class RerunSink:
             raise ViewError(f"cannot start the rerun view ({self.save_path or self._connect or 'spawn'}): "
                             f"{err}") from err
         self._rec = rec
+        self._starts += 1
         rec.log(E_FORCE, rr.SeriesLines(names=["fx", "fy", "fz"]), static=True)
         rec.log(E_TORQUE, rr.SeriesLines(names=["mx", "my", "mz"]), static=True)
         rec.log(E_AXIAL, rr.SeriesLines(names=["measured"]), static=True)

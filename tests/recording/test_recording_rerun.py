@@ -67,3 +67,12 @@ def test_live_view_without_a_display_goes_beside_the_recording(tmp_path: Path,
     sink = rs.live_view(tmp_path / "run.mcap")
     assert sink.save_path == tmp_path / "run.rrd"
     assert rs.live_view(tmp_path / "run.mcap", save=tmp_path / "x.rrd").save_path == tmp_path / "x.rrd"
+
+
+def test_one_sink_serves_a_series_of_recordings_one_file_each(tmp_path: Path) -> None:
+    sink = RerunSink(save=tmp_path / "view.rrd")
+    record_run(tmp_path / "a.mcap", seed=21, view=sink)
+    record_run(tmp_path / "b.mcap", seed=22, view=sink)
+    assert sink.saved_paths == [tmp_path / "view.rrd", tmp_path / "view-test-22.rrd"]
+    assert [r.recording_id for r in RrdReader(sink.saved_paths[1]).recordings()] == ["test-22"]
+    assert rows_by_entity(sink.saved_paths[0])[rs.E_FORCE] == rows_by_entity(sink.saved_paths[1])[rs.E_FORCE]
