@@ -209,3 +209,31 @@ def test_minimalmodbus_reads_the_doubles_registers() -> None:
     assert all(abs(s - w * k) <= 1.01 for s, w, k in zip(signed, want, scales, strict=True))
     assert fx == pytest.approx(true.fx - 20.0, abs=0.011)
     assert firmware[0] >> 8 == ord("F") and year == 2019
+
+
+def test_a_raising_subscriber_does_not_starve_the_others(double: FT300Double, collector: Collector) -> None:
+    def broken(sample: object) -> None:
+        raise RuntimeError("consumer bug")
+
+    with FT300.serial(double.port_path) as ft:
+        ft.subscribe(broken)
+        ft.subscribe(collector)
+        q = ft.queue()
+        ft.start_stream()
+        assert collector.wait_count(20)
+        assert ft.counters.callback_errors >= 20
+        assert q.get(timeout=5).wrench == collector.samples[0].wrench
+
+
+def test_without_reconnect_an_unplug_ends_the_stream_loudly(double: FT300Double) -> None:
+    events: Recorder[StallEvent] = Recorder()
+    with FT300.serial(double.port_path, reconnect=False) as ft:
+        ft.on_stall(events)
+        ft.start_stream()
+        double.unplug()
+        assert events.wait_for(lambda ev: any("disconnected" in e.reason for e in ev), timeout=5)
+        assert ft._thread is not None
+        ft._thread.join(timeout=5)
+        assert isinstance(ft.error, RigConnectionError)
+        assert ft.stalled  # the consumer must not believe a dead stream is fine
+    double.replug()

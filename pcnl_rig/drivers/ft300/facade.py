@@ -98,6 +98,7 @@ class FT300:
         self._latest: WrenchSample | None = None
         self._last_sample_ns = 0
         self._stalled = False
+        self._stream_wanted = False  # start_stream() was called and stop_stream() not yet
         self._counts = {f.name: 0 for f in fields(FT300Counters)}
         #: The error that ended the stream (reconnect disabled), else None.
         self.error: RigError | None = None
@@ -164,7 +165,7 @@ class FT300:
     def close(self) -> None:
         """Stop the stream (best effort: the link may be gone) and close the link.  Idempotent."""
         try:
-            if self.streaming:
+            if self.streaming or self._stream_wanted:
                 self.stop_stream()
         except RigError as err:
             log.warning("FT300: could not stop the stream cleanly on %s: %s", self.backend.address, err)
@@ -196,11 +197,13 @@ class FT300:
         self.error = None
         self._last_sample_ns = monotonic_ns()
         self._stalled = False
+        self._stream_wanted = True
         self._thread = threading.Thread(target=self._reader, name="ft300-reader", daemon=True)
         self._thread.start()
 
     def stop_stream(self) -> None:
         """Stop the reader thread, then the sensor's stream (jam until silent); Modbus works again afterwards."""
+        self._stream_wanted = False
         self._join_reader()
         self.backend.stop_stream()
 
@@ -244,8 +247,11 @@ class FT300:
 
     @property
     def stalled(self) -> bool:
-        """True while no valid sample arrived for ``stall_timeout_s`` (or the link is down)."""
-        return self._stalled or (self.streaming and self.last_sample_age_s > self.stall_timeout_s)
+        """True while the stream should run but no valid sample arrived for ``stall_timeout_s``, the link is down,
+        or the reader ended (see :attr:`error`)."""
+        if not self._stream_wanted:
+            return False
+        return self._stalled or not self.streaming or self.last_sample_age_s > self.stall_timeout_s
 
     @property
     def last_sample_age_s(self) -> float:
@@ -318,6 +324,14 @@ class FT300:
 
     # ----------------------------------------------------------------------------------------------- the thread
     def _reader(self) -> None:
+        try:
+            self._read_loop()
+        except Exception as err:  # a bug must not leave consumers believing the stream is fine
+            self.error = RigError(f"FT300 reader thread crashed: {err!r}")
+            log.exception("FT300 reader thread crashed")
+            self._set_stalled(True, monotonic_ns(), str(self.error))
+
+    def _read_loop(self) -> None:
         poll_s = min(0.01, self.stall_timeout_s / 2)
         stall_ns = int(self.stall_timeout_s * 1e9)
         while not self._stop.is_set():

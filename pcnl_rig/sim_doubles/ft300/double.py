@@ -221,6 +221,8 @@ class FT300Double:
         def apply() -> None:
             for name, value in changes.items():
                 setattr(self.faults, name, value)
+            if self.urcap is not None:  # a stalled sensor stalls the URCap's stream too
+                self.urcap.stall = self.faults.stall  # type: ignore[attr-defined]
 
         self._call_in_loop(apply)
 
