@@ -70,18 +70,17 @@ def _triple(text: str | None, option: str, default: tuple[str, str, str]) -> tup
 
 def _read(path: Path, usecols: Sequence[str]) -> pd.DataFrame:
     try:
+        header = [str(c) for c in pd.read_csv(path, nrows=0).columns]
+        missing = [c for c in usecols if c not in header]
+        if missing:
+            raise ConfigError(f"{path}: no column {', '.join(map(repr, missing))}; columns in the file: "
+                              f"{', '.join(header) or 'none'} (choose them with --csv-columns time,displacement,force)")
         return pd.read_csv(path, usecols=list(usecols))
+    except ConfigError:
+        raise  # already worded for the user (and a ValueError, which the next clause would re-wrap)
     except FileNotFoundError as err:
         raise RigError(f"{path}: file not found") from err
-    except ValueError as err:
-        # pandas says which of usecols are missing; add what the file does have.
-        try:
-            header = list(pd.read_csv(path, nrows=0).columns)
-        except (ValueError, OSError, pd.errors.ParserError):
-            header = []
-        raise ConfigError(f"{path}: {err}; columns in the file: {', '.join(map(str, header)) or 'none'} "
-                          "(choose them with --csv-columns time,displacement,force)") from err
-    except (OSError, pd.errors.ParserError, UnicodeDecodeError, EOFError) as err:
+    except (OSError, ValueError, pd.errors.ParserError, UnicodeDecodeError, EOFError) as err:
         raise RigError(f"{path}: cannot read as CSV ({err})") from err
 
 
