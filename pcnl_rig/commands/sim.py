@@ -14,6 +14,10 @@ import sys
 import threading
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from pcnl_rig.model import ModelParams
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -31,15 +35,20 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     )
     serve.add_argument("--only", choices=["ur", "ft300"], help="start only one double")
     serve.add_argument("--params", default="gel10", help="model preset name or parameter TOML (default: gel10)")
-    serve.add_argument("--frequency", type=float, default=125.0, choices=[125.0, 500.0],
-                       help="RTDE frequency: 125 (CB3) or 500 (e-Series)")
+    serve.add_argument(
+        "--frequency",
+        type=float,
+        default=125.0,
+        choices=[125.0, 500.0],
+        help="RTDE frequency: 125 (CB3) or 500 (e-Series)",
+    )
     serve.add_argument("--seed", type=int, default=0, help="seed of the sensor noise and injected faults")
     serve.add_argument("--rig-out", type=Path, help="also write the rig file here")
     serve.add_argument("--no-noise", action="store_true", help="a noiseless, unbiased sensor")
     serve.set_defaults(func=serve_forever)
 
 
-def _load_params(spec: str) -> object:
+def _load_params(spec: str) -> ModelParams:
     from pcnl_rig import model
 
     if spec in model.PRESETS:
@@ -59,9 +68,14 @@ def serve_forever(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     ft300_options = {"noise": False} if args.no_noise else {}
-    with SimRig(params=_load_params(args.params), seed=args.seed, ur_frequency_hz=args.frequency,
-                with_ur=args.only in (None, "ur"), with_ft300=args.only in (None, "ft300"),
-                ft300_options=ft300_options) as sim:
+    with SimRig(
+        params=_load_params(args.params),
+        seed=args.seed,
+        ur_frequency_hz=args.frequency,
+        with_ur=args.only in (None, "ur"),
+        with_ft300=args.only in (None, "ft300"),
+        ft300_options=ft300_options,
+    ) as sim:
         info = sim.addresses.as_dict()
         rig_text = rig_to_toml(sim.rig)
         if args.rig_out is not None:

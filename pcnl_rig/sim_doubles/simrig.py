@@ -12,11 +12,14 @@ import math
 from contextlib import ExitStack
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pcnl_rig.config import LimitsConfig, RigConfig, ToolConfig, rig_from_dict
 from pcnl_rig.records import Pose
 from pcnl_rig.sim_doubles.world import GelScene, World
+
+if TYPE_CHECKING:
+    from pcnl_rig.model import ModelParams
 
 #: The arm starts 50 mm above the first site, needle pointing straight down (tool z = −base z).
 DEFAULT_STANDOFF_M = 0.05
@@ -37,12 +40,20 @@ class SimAddresses:
 
     def as_dict(self) -> dict[str, Any]:
         return {
-            "ur": None if self.rtde_port is None else {
-                "host": self.host, "rtde_port": self.rtde_port, "dashboard_port": self.dashboard_port,
+            "ur": None
+            if self.rtde_port is None
+            else {
+                "host": self.host,
+                "rtde_port": self.rtde_port,
+                "dashboard_port": self.dashboard_port,
                 "secondary_port": self.secondary_port,
             },
-            "ft300": None if self.ft300_port is None else {
-                "port": self.ft300_port, "urcap_host": self.host, "urcap_stream_port": self.urcap_stream_port,
+            "ft300": None
+            if self.ft300_port is None
+            else {
+                "port": self.ft300_port,
+                "urcap_host": self.host,
+                "urcap_stream_port": self.urcap_stream_port,
                 "urcap_command_port": self.urcap_command_port,
             },
         }
@@ -59,10 +70,20 @@ class SimRig:
     :param ur_options, ft300_options: passed to the doubles (fault injection, ports, noise).
     """
 
-    def __init__(self, scene: GelScene | None = None, params: object = "gel10", *, seed: int = 0,
-                 ur_frequency_hz: float = 125.0, tool: ToolConfig | None = None, limits: LimitsConfig | None = None,
-                 with_ur: bool = True, with_ft300: bool = True, ur_options: dict[str, Any] | None = None,
-                 ft300_options: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        scene: GelScene | None = None,
+        params: ModelParams | str = "gel10",
+        *,
+        seed: int = 0,
+        ur_frequency_hz: float = 125.0,
+        tool: ToolConfig | None = None,
+        limits: LimitsConfig | None = None,
+        with_ur: bool = True,
+        with_ft300: bool = True,
+        ur_options: dict[str, Any] | None = None,
+        ft300_options: dict[str, Any] | None = None,
+    ) -> None:
         self.scene = scene if scene is not None else GelScene.default()
         self.tool = tool if tool is not None else ToolConfig()
         self.limits = limits if limits is not None else LimitsConfig()
@@ -88,24 +109,29 @@ class SimRig:
             if self._with_ur:
                 from pcnl_rig.sim_doubles.ur import URControllerDouble
 
-                options = {"frequency_hz": self.ur_frequency_hz, "seed": self.seed, "initial_pose": self.home_pose(),
-                           "tcp_offset": tuple(self.tool.tcp_offset)}
+                options: dict[str, Any] = {
+                    "frequency_hz": self.ur_frequency_hz,
+                    "seed": self.seed,
+                    "initial_pose": self.home_pose(),
+                    "tcp_offset": tuple(self.tool.tcp_offset),
+                }
                 options.update(self._ur_options)
                 self.ur = self._stack.enter_context(URControllerDouble(self.world, **options))
             if self._with_ft300:
                 from pcnl_rig.sim_doubles.ft300 import FT300Double
 
-                options = {"seed": self.seed}
-                options.update(self._ft300_options)
-                self.ft300 = self._stack.enter_context(FT300Double(self.world, **options))
+                ft_options: dict[str, Any] = {"seed": self.seed}
+                ft_options.update(self._ft300_options)
+                self.ft300 = self._stack.enter_context(FT300Double(self.world, **ft_options))
             self.rig = self._build_rig()
         except BaseException:
             self._stack.close()
             raise
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self._stack.close()
 
     @property

@@ -20,11 +20,15 @@ import math
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pcnl_rig.config import ToolConfig
 from pcnl_rig.records import Pose, Wrench, rotvec_to_matrix
+
+if TYPE_CHECKING:
+    from pcnl_rig.model import ModelParams, StepOutput
 
 GRAVITY_M_S2 = 9.81
 
@@ -103,12 +107,17 @@ class World:
     :param dt_s: the model's step; longer control cycles are sub-stepped.
     """
 
-    def __init__(self, scene: GelScene | None = None, params: object = "gel10", tool: ToolConfig | None = None,
-                 dt_s: float = 0.002) -> None:
+    def __init__(
+        self,
+        scene: GelScene | None = None,
+        params: ModelParams | str = "gel10",
+        tool: ToolConfig | None = None,
+        dt_s: float = 0.002,
+    ) -> None:
         from pcnl_rig import model
 
         self.scene = scene if scene is not None else GelScene.default()
-        self.params = model.preset(params) if isinstance(params, str) else params
+        self.params: ModelParams = model.preset(params) if isinstance(params, str) else params
         self.tool = tool if tool is not None else ToolConfig()
         self.dt_s = dt_s
         self._lock = threading.Lock()
@@ -133,16 +142,22 @@ class World:
             if depth is None:
                 continue
             out = self._advance(volume.name, t_s, depth, velocity)
-            lateral = getattr(out, "lateral_force_n", (0.0, 0.0))
-            state = ContactState(t_mono_ns, volume.name, depth, velocity, float(out.axial_force_n),
-                                 (float(lateral[0]), float(lateral[1])))
+            lateral = out.lateral_force_n
+            state = ContactState(
+                t_mono_ns,
+                volume.name,
+                depth,
+                velocity,
+                float(out.axial_force_n),
+                (float(lateral[0]), float(lateral[1])),
+            )
             if active is None or abs(state.axial_force_n) > abs(active.axial_force_n):
                 active = state
         with self._lock:
             self._pose = pose
             self._state = active if active is not None else ContactState(t_mono_ns, None, 0.0, velocity)
 
-    def _advance(self, name: str, t_s: float, depth_m: float, velocity_m_s: float) -> object:
+    def _advance(self, name: str, t_s: float, depth_m: float, velocity_m_s: float) -> StepOutput:
         """Step one volume's model to ``t_s``, sub-stepping a long control cycle with interpolated depth."""
         stepper = self._steppers[name]
         last_t = self._last_t.get(name)
@@ -153,7 +168,7 @@ class World:
             # First contact with this volume, or a long pause: no history to interpolate over.
             return stepper.step(t_s, depth_m, velocity_m_s)
         n = max(1, math.ceil((t_s - last_t) / self.dt_s - 1e-9))
-        out = None
+        out = stepper.last
         for k in range(1, n + 1):
             f = k / n
             out = stepper.step(last_t + f * (t_s - last_t), last_depth + f * (depth_m - last_depth), velocity_m_s)
