@@ -101,7 +101,8 @@ class LateralChain:
         self.p_time = batch.base.deflection.cubic_time_power
         self.f0, self.w0 = g("deflection.forcing_amplitude_n"), g("deflection.forcing_omega_rad_s")
         self.grid_on = g("grid.enabled") > 0.5
-        self.gap = np.maximum(g("grid.radius_m") - 0.5 * g("needle.outer_diameter_m"), 0.0)
+        # The thesis' tube touches the sphere that models the needle at the entry point (the tip sphere's size).
+        self.gap = np.maximum(g("grid.radius_m") - g("needle.tip_radius_m"), 0.0)
         self.kg, self.bg = g("grid.contact_stiffness"), g("grid.contact_damping")
         self.s_att = np.maximum(self.length - g("deflection.attach_behind_tip_m"), 0.0)
         self.j_att = self.mat.jacobian(self.s_att)

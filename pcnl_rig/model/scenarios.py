@@ -43,12 +43,14 @@ def first_contact(params: ModelParams | ParamBatch, speed_mm_s: float, *, stando
     surface = np.zeros(b)
     n_max = int(20.0 * steps_per_mm) + int(standoff_mm * steps_per_mm) + 1
     for j in range(1, n_max + 1):
+        was_live = ~ax.punctured[:, 0]
         f = ax.step(np.full(b, x0 + v * h * j), vel, h)
         live = ~ax.punctured[:, 0]
-        # Components are taken at their largest before the puncture (forces rise until it).
+        # Components are taken at their largest until the puncture (forces rise until it; the step that punctures
+        # reports no contact force, but its surface displacement is the one at the puncture).
         friction = np.where(live, np.maximum(friction, np.abs(f.contact_friction_n)), friction)
         damping = np.where(live, np.maximum(damping, f.contact_damping_n), damping)
-        surface = np.maximum(surface, np.where(np.isnan(ax.puncture_frac[:, 0]) | ~live, ax.u[:, 0], 0.0))
+        surface = np.where(was_live, np.maximum(surface, ax.u[:, 0]), surface)
         if not live.any():
             break
     done = ax.punctured[:, 0]

@@ -152,3 +152,22 @@ def test_stepper_lateral_state_when_deflection_on() -> None:
     dy, dz = out.tip_deflection_m
     assert fy > 0 and fz > 0 and dy > 0 and dz > 0
     assert dy / dz == pytest.approx(np.tan(np.radians(preset("thesis").deflection.force_angle_deg)))
+
+
+def test_stepper_lateral_state_clears_when_retracted_out_of_tissue() -> None:
+    stepper = InsertionStepper(preset("thesis"))
+    t = 0.0
+    for i in range(1500):
+        t = 0.002 * i
+        stepper.step(t, -0.002 + 0.02 * t, 0.02)
+    assert stepper.last.tip_deflection_m[0] > 0
+    out = stepper.step(t + 0.5, 0.005, -0.02)   # a long cycle (sub-stepped by nobody): still finite and sane
+    assert out.tip_deflection_m == (0.0, 0.0) and out.lateral_force_n == (0.0, 0.0)
+    assert out.axial_force_n < 0  # friction resists the retraction
+
+
+def test_stepper_rejects_non_finite_input() -> None:
+    from pcnl_rig.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="finite"):
+        InsertionStepper(preset("gel10")).step(0.0, float("nan"), 0.0)

@@ -98,3 +98,32 @@ def test_grid_limits_deflection_at_entry() -> None:
     out = deflection(batch)
     free, tight, loose = out["tip_deflection_mm"]
     assert tight < loose < free
+
+
+def test_stiff_grid_contact_stays_bounded_and_tube_radius_matters() -> None:
+    from pcnl_rig.model import batch_from_overrides, deflection
+
+    base = preset("thesis")
+    radii = np.array([0.5e-3, 1.1e-3, 1.7e-3])
+    batch = batch_from_overrides(base, {
+        "grid.enabled": np.ones(3), "needle.tip_radius_m": np.full(3, 0.6e-3), "grid.radius_m": radii,
+        "grid.contact_stiffness": np.full(3, 9.0e7), "grid.contact_damping": np.full(3, 1.0),
+        "deflection.natural_length_m": np.full(3, 0.07), "deflection.force_angle_deg": np.full(3, 40.0)})
+    out = deflection(batch)["tip_deflection_mm"]
+    free = deflection(base.model_copy(update={"deflection": base.deflection.model_copy(
+        update={"natural_length_m": 0.07, "force_angle_deg": 40.0})}))["tip_deflection_mm"][0]
+    assert np.all(np.isfinite(out)) and np.all(out > 0)
+    assert np.all(np.diff(out) > 0)
+    assert out[-1] < free
+
+
+@pytest.mark.parametrize("power", [-1, 1, 2])
+def test_time_weighted_cubic_variants_run(power: int) -> None:
+    from pcnl_rig.model import deflection
+
+    base = preset("thesis")
+    p = base.model_copy(update={"deflection": base.deflection.model_copy(update={"cubic_time_power": power})})
+    out = deflection(p)["tip_deflection_mm"][0]
+    plain = deflection(base)["tip_deflection_mm"][0]
+    assert np.isfinite(out) and out > 0
+    assert out != plain

@@ -119,3 +119,17 @@ def test_cli_bad_params_file_is_a_clean_error(tmp_path: Path, capsys: pytest.Cap
     bad.write_text("[needle]\nlength_m = -1.0\n")
     assert main(["model", "simulate", "--params", str(bad), "--out", str(tmp_path / "x")]) == 2
     assert "needle.length_m" in capsys.readouterr().err
+
+
+def test_kidney_motion_preset_is_reached() -> None:
+    out = reach_target(preset("kidney"))
+    assert bool(out["arrived"][0])
+    assert float(out["miss_distance_mm"][0]) < preset("kidney").target.radius_m * 1e3
+
+
+def test_larger_natural_length_deflects_more_and_misses_more() -> None:
+    base = preset("thesis")
+    lengths = np.array([0.02, 0.06, 0.10])
+    batch = batch_from_overrides(base, {"deflection.natural_length_m": lengths})
+    assert np.all(np.diff(deflection(batch)["tip_deflection_mm"]) > 0)
+    assert np.all(np.diff(reach_target(batch)["miss_distance_mm"]) > 0)
