@@ -17,6 +17,11 @@ _CHECK = ("check that the USB RS-485 adapter is plugged in, that the path is rig
           "/dev/serial/by-id), that you may open it (group dialout) and that no other program holds it")
 
 
+#: The port's read timeout, set once: pyserial re-applies every termios setting (tcsetattr; on a USB adapter, control
+#: transfers to the chip) each time the timeout changes, so reads loop on this fixed slice instead.
+POLL_S = 0.005
+
+
 class SerialLink:
     """One serial port, opened on :meth:`open`.
 
@@ -41,7 +46,7 @@ class SerialLink:
             return
         try:
             self._ser = serial.serial_for_url(self.port, baudrate=self.baudrate, bytesize=serial.EIGHTBITS,
-                                              parity=serial.PARITY_NONE, stopbits=serial.STOPBITS_ONE, timeout=0.01,
+                                              parity=serial.PARITY_NONE, stopbits=serial.STOPBITS_ONE, timeout=POLL_S,
                                               write_timeout=1.0)
         except (serial.SerialException, OSError, ValueError) as err:
             raise RigConnectionError(f"FT300: cannot open serial port {self.port!r}: {err}; {_CHECK}") from err
@@ -75,29 +80,28 @@ class SerialLink:
         :raises RigConnectionError: the port failed (unplugged).
         """
         ser = self._port()
+        deadline = time.monotonic() + timeout_s
         try:
-            ser.timeout = timeout_s
-            data = ser.read(1)
-            if data:
-                waiting = ser.in_waiting
-                if waiting:
-                    data += ser.read(waiting)
-            return bytes(data)
+            while True:
+                data = ser.read(1)  # waits at most POLL_S (the port's fixed timeout)
+                if data:
+                    waiting = ser.in_waiting
+                    return bytes(data + ser.read(waiting)) if waiting else bytes(data)
+                if time.monotonic() >= deadline:
+                    return b""
         except (serial.SerialException, OSError) as err:
             raise RigConnectionError(f"FT300: read from {self.port!r} failed: {err}; {_CHECK}") from err
 
     def read_exact(self, n: int, timeout_s: float) -> bytes:
-        """Up to ``n`` bytes, waiting at most ``timeout_s`` in total (fewer means the line went quiet)."""
+        """Up to ``n`` bytes, waiting at most about ``timeout_s`` in total (fewer means the line went quiet)."""
         deadline = time.monotonic() + timeout_s
         out = bytearray()
         ser = self._port()
         try:
             while len(out) < n:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    break
-                ser.timeout = left
                 out += ser.read(n - len(out))
+                if len(out) < n and time.monotonic() >= deadline:
+                    break
         except (serial.SerialException, OSError) as err:
             raise RigConnectionError(f"FT300: read from {self.port!r} failed: {err}; {_CHECK}") from err
         return bytes(out)
