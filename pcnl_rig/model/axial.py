@@ -107,9 +107,10 @@ class AxialScalar:
         x0 = self.x
         v = (x1 - x0) / h if h > 0 else v1
         k = self._contact_layer()
-        for i in range(len(self.u)):
-            if i != k:
-                self.u[i] = self._advance_u(i, self.u[i], x0, v, h, False)
+        u = self.u
+        for i in range(len(u)):
+            if i != k and u[i] != 0.0:  # a surface at rest stays at rest
+                u[i] = self._advance_u(i, u[i], x0, v, h, False)
         f_el0 = self.f_el
         fn = fd = fmu = 0.0
         self.f_el = 0.0
