@@ -188,6 +188,10 @@ def _safe_element(col: pa.ChunkedArray, i: int) -> pa.Array:
 
 
 def _protobuf_frame(schema_name: str, payloads: list[bytes]) -> pd.DataFrame:
+    if schema_name == "foxglove.PoseInFrame":
+        cols = protobuf.decode_pose_columns(payloads)
+        if cols is not None:
+            return pd.DataFrame(cols)
     rows = []
     for raw in payloads:
         try:

@@ -12,6 +12,8 @@ from __future__ import annotations
 import struct
 from typing import Any
 
+import numpy as np
+
 # ----------------------------------------------------------------------------------------------- wire format
 _DOUBLE = struct.Struct("<d")
 _FIXED32 = struct.Struct("<I")
@@ -244,3 +246,68 @@ def decode(schema_name: str, payload: bytes) -> dict[str, Any]:
     _defaults(spec, "", out)
     _decode_into(payload, 0, len(payload), spec, "", out)
     return out
+
+
+def _varints(buf: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Vectorised varint decode at each ``pos`` (at most 9 bytes, i.e. < 2**63): (values, lengths), or None."""
+    window = buf[pos[:, None] + np.arange(9)]
+    last = window < 0x80
+    if not last.any(axis=1).all():
+        return None
+    length = last.argmax(axis=1) + 1
+    keep = np.arange(9)[None, :] < length[:, None]
+    parts = (window & 0x7F).astype(np.uint64) << (np.arange(9, dtype=np.uint64) * np.uint64(7))
+    return np.where(keep, parts, np.uint64(0)).sum(axis=1, dtype=np.uint64), length
+
+
+def decode_pose_columns(payloads: list[bytes]) -> dict[str, Any] | None:
+    """Columns of many ``PoseInFrame`` messages of our writer's layout at once (numpy), or None to decode one by one.
+
+    Every structural byte is checked; any message off the expected layout sends the whole batch to the slow path.
+    """
+    if not payloads:
+        return None
+    try:
+        return _pose_columns(payloads)
+    except IndexError:  # a damaged message pointing past the end of the batch
+        return None
+
+
+def _pose_columns(payloads: list[bytes]) -> dict[str, Any] | None:
+    lengths = np.fromiter((len(p) for p in payloads), dtype=np.int64, count=len(payloads))
+    starts = np.concatenate(([0], np.cumsum(lengths)[:-1]))
+    buf = np.frombuffer(b"".join(payloads) + bytes(256), dtype=np.uint8)
+    if not ((buf[starts] == 0x0A) & (buf[starts + 2] == 0x08)).all():
+        return None
+    sec = _varints(buf, starts + 3)
+    if sec is None:
+        return None
+    p_nsec = starts + 3 + sec[1]
+    if not (buf[p_nsec] == 0x10).all():
+        return None
+    nsec = _varints(buf, p_nsec + 1)
+    if nsec is None:
+        return None
+    ts_end = p_nsec + 1 + nsec[1]
+    if not ((ts_end == starts + 2 + buf[starts + 1]) & (buf[ts_end] == 0x12) & (buf[ts_end + 1] < 0x80)).all():
+        return None
+    flen = buf[ts_end + 1].astype(np.int64)
+    pose = ts_end + 2 + flen
+    fixed = buf[pose[:, None] + np.arange(_POSE.size)]
+    key_offsets = (0, 1, 2, 3, 4, 13, 22, 31, 32, 33, 42, 51, 60)
+    key_bytes = (0x1A, 0x43, 0x0A, 0x1B, 0x09, 0x11, 0x19, 0x12, 0x24, 0x09, 0x11, 0x19, 0x21)
+    if not (fixed[:, key_offsets] == np.array(key_bytes, dtype=np.uint8)).all():
+        return None
+    after = pose + _POSE.size
+    if not (buf[after] == 0x78).all():
+        return None
+    mono = _varints(buf, after + 1)
+    if mono is None or not (after + 1 + mono[1] == starts + lengths).all():
+        return None
+    cols: dict[str, Any] = {"timestamp.sec": sec[0].astype(np.int64), "timestamp.nsec": nsec[0].astype(np.int64)}
+    cols["frame_id"] = [p[int(a - s):int(a - s) + int(n)].decode("utf-8", errors="replace")
+                        for p, a, s, n in zip(payloads, ts_end + 2, starts, flen, strict=True)]
+    for name, off in zip(_POSE_COLUMNS, (5, 14, 23, 34, 43, 52, 61), strict=True):
+        cols[name] = np.ascontiguousarray(fixed[:, off:off + 8]).view("<f8").ravel()
+    cols["t_mono_ns"] = mono[0].astype(np.int64)
+    return cols

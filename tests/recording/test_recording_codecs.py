@@ -74,3 +74,25 @@ def test_metadata_round_trips_types(values: dict[str, object]) -> None:
     encoded = encode_metadata(values)
     assert all(isinstance(v, str) for v in encoded.values())
     assert decode_metadata(encoded) == values
+
+
+poses = st.tuples(st.integers(0, 2**63 - 1), st.sampled_from(["base", "", "tool0", "é" * 70]),
+                  st.tuples(doubles, doubles, doubles), st.tuples(doubles, doubles, doubles, doubles),
+                  st.integers(0, 2**63 - 1))
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(poses, min_size=1, max_size=40), st.integers(0, 60))
+def test_vectorised_pose_decoding_matches_the_message_decoder(batch: list[tuple], cut: int) -> None:
+    msgs = [pb.encode_pose_in_frame(lt, f, p, q, tm) for lt, f, p, q, tm in batch]
+    cols = pb.decode_pose_columns(msgs)
+    one_by_one = [pb.decode("foxglove.PoseInFrame", m) for m in msgs]
+    if cols is None:  # only allowed when a message is off the fast layout (a frame id of 128+ bytes)
+        assert any(len(f.encode()) >= 128 for _, f, _, _, _ in batch)
+        return
+    for i, row in enumerate(one_by_one):
+        for key, value in row.items():
+            got = cols[key][i]
+            assert same_float(float(got), value) if isinstance(value, float) else got == value, key
+    damaged = [*msgs[:-1], msgs[-1][: max(0, len(msgs[-1]) - 1 - cut)]]
+    assert pb.decode_pose_columns(damaged) is None
