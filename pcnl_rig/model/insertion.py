@@ -18,7 +18,7 @@ from pcnl_rig.model.params import ModelParams
 
 @dataclass(frozen=True)
 class MotionProfile:
-    """A prescribed tip trajectory sampled on a uniform grid: t (T,), depth (T,) m, velocity (T,) m/s."""
+    """A prescribed tip trajectory: t (T,) s, strictly increasing (steps may vary), depth (T,) m, velocity (T,) m/s."""
 
     t_s: np.ndarray
     depth_m: np.ndarray
@@ -143,7 +143,14 @@ def run_profile(params: ModelParams | ParamBatch, profile: MotionProfile) -> Ins
     """Drive the axial interaction along a prescribed tip trajectory."""
     batch = as_batch(params)
     t, x, v = profile.t_s, profile.depth_m, profile.velocity_m_s
-    h = profile.dt_s
+    if t.ndim != 1 or x.shape != t.shape or v.shape != t.shape or t.size < 2:
+        raise ConfigError(f"a motion profile needs equal 1-D arrays of at least 2 samples (t {t.shape}, depth "
+                          f"{x.shape}, velocity {v.shape})")
+    steps = np.diff(t)
+    if not np.all(steps > 0):
+        raise ConfigError("a motion profile's times must increase strictly (found a step ≤ 0 at sample "
+                          f"{int(np.argmax(steps <= 0)) + 1})")
+    hs = steps.tolist()  # steps may vary (a measured trajectory); each is integrated exactly
     n_t, n_l, n_b = t.size, batch.n_layers, batch.size
     out = {c: np.zeros((n_b, n_t)) for c in _CHANNELS}
     n_punct = np.zeros((n_b, n_t), dtype=np.int8)
@@ -160,6 +167,7 @@ def run_profile(params: ModelParams | ParamBatch, profile: MotionProfile) -> Ins
             rows = [out[c][i] for c in _CHANNELS]
             count = n_punct[i]
             for j in range(1, n_t):
+                h = hs[j - 1]
                 f = sc.step(xs[j], vs[j], h)
                 for row, val in zip(rows, (f.axial_n, f.normal_n, f.contact_friction_n, f.contact_damping_n,
                                            f.cutting_n, f.shaft_friction_n, f.surface_displacement_m), strict=True):
@@ -175,6 +183,7 @@ def run_profile(params: ModelParams | ParamBatch, profile: MotionProfile) -> Ins
         ax = AxialBatch(batch)
         ax.set_position(x[0])
         for j in range(1, n_t):
+            h = hs[j - 1]
             f = ax.step(np.full(n_b, x[j]), np.full(n_b, v[j]), h)
             for c, val in zip(_CHANNELS, (f.axial_n, f.normal_n, f.contact_friction_n, f.contact_damping_n,
                                           f.cutting_n, f.shaft_friction_n, f.surface_displacement_m), strict=True):

@@ -171,3 +171,25 @@ def test_stepper_rejects_non_finite_input() -> None:
 
     with pytest.raises(ConfigError, match="finite"):
         InsertionStepper(preset("gel10")).step(0.0, float("nan"), 0.0)
+
+
+def test_irregular_time_steps_match_regular_ones() -> None:
+    p = preset("gel10")
+    regular = simulate_insertion(p, 20.0, 20.0, dt_s=5e-4)
+    keep = np.r_[0, np.sort(np.random.default_rng(5).choice(np.arange(1, regular.t_s.size - 1),
+                                                            regular.t_s.size // 3, replace=False)),
+                 regular.t_s.size - 1]
+    profile = MotionProfile(t_s=regular.t_s[keep], depth_m=regular.tip_depth_mm[0, keep] * 1e-3,
+                            velocity_m_s=regular.velocity_mm_s[keep] * 1e-3)
+    sparse = run_profile(p, profile)
+    after = regular.tip_depth_mm[0, keep] > 3.0   # past the puncture: algebraic in depth and speed
+    np.testing.assert_allclose(sparse.axial_force_n[0, after], regular.axial_force_n[0, keep][after], atol=1e-9)
+    assert sparse.puncture_depth_mm[0, 0] == pytest.approx(regular.puncture_depth_mm[0, 0], abs=0.02)
+
+
+def test_bad_profile_is_refused() -> None:
+    from pcnl_rig.errors import ConfigError
+
+    t = np.array([0.0, 0.1, 0.1])
+    with pytest.raises(ConfigError, match="increase"):
+        run_profile(preset("gel10"), MotionProfile(t_s=t, depth_m=np.zeros(3), velocity_m_s=np.zeros(3)))
