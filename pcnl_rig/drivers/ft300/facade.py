@@ -392,6 +392,7 @@ class FT300:
             try:
                 self.backend.disconnect()
                 self.backend.connect()
+                identity = self.backend.read_identity()
                 self.backend.start_stream()
             except RigError as again:
                 if attempts == 1 or attempts % 50 == 0:
@@ -399,5 +400,10 @@ class FT300:
                 continue
             self._counts["reconnects"] += 1
             log.warning("FT300 reconnected on %s after %d attempt(s)", self.backend.address, attempts)
+            if identity != self._identity:
+                # Another sensor behind the same path: its bias differs, so the zero offset no longer applies.
+                log.error("FT300 on %s is now %s (was %s): zero it again before trusting zeroed forces",
+                          self.backend.address, identity, self._identity)
+                self._identity = identity
             return True
         return False
