@@ -153,8 +153,8 @@ def messages_frame(messages: list[tuple[int, int, int, bytes]], t0_ns: int, enco
 def _json_frame(payloads: list[bytes]) -> pd.DataFrame:
     """Flattened DataFrame of JSON payloads: Arrow's C++ reader first, plain Python if the types vary too much."""
     try:
-        table = pajson.read_json(io.BytesIO(b"\n".join(payloads)),
-                                 read_options=pajson.ReadOptions(block_size=1 << 20))  # 1 MiB blocks: parsed in parallel
+        # 1 MiB blocks are parsed in parallel; a type that changes between blocks lands in the fallback below.
+        table = pajson.read_json(io.BytesIO(b"\n".join(payloads)), read_options=pajson.ReadOptions(block_size=1 << 20))
         if table.num_rows != len(payloads):
             raise ValueError("row count mismatch")
         return _flatten_table(table).to_pandas()
