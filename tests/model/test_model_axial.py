@@ -193,3 +193,26 @@ def test_bad_profile_is_refused() -> None:
     t = np.array([0.0, 0.1, 0.1])
     with pytest.raises(ConfigError, match="increase"):
         run_profile(preset("gel10"), MotionProfile(t_s=t, depth_m=np.zeros(3), velocity_m_s=np.zeros(3)))
+
+
+def test_numpy_batch_path_equals_float_path_for_varied_sets() -> None:
+    from pcnl_rig.model import batch_from_overrides
+
+    base = preset("thesis")
+    rng = np.random.default_rng(11)
+    n = 24  # above the float-path limit, so the batch runs through the numpy path
+    over = {}
+    for i in range(len(base.tissue.layers)):
+        layer = base.tissue.layers[i]
+        for field in ("thickness_m", "stiffness", "damping", "contact_stiffness", "contact_damping",
+                      "puncture_force_n", "cutting_force_n", "friction_coulomb_pos_n_m", "friction_coulomb_neg_n_m",
+                      "friction_viscous_pos_n_s_m2", "relaxation_time_s"):
+            value = getattr(layer, field) or 1.0
+            over[f"tissue.layers.{i}.{field}"] = value * rng.uniform(0.5, 1.5, n)
+    batch = batch_from_overrides(base, over)
+    together = simulate_insertion(batch, 15.0, 35.0, dwell_s=0.3, retract=True)
+    for i in (0, 7, 23):
+        alone = simulate_insertion(batch.params(i), 15.0, 35.0, dwell_s=0.3, retract=True)
+        np.testing.assert_allclose(together.axial_force_n[i], alone.axial_force_n[0], rtol=0, atol=1e-10)
+        np.testing.assert_allclose(together.puncture_depth_mm[i], alone.puncture_depth_mm[0], rtol=1e-10)
+        np.testing.assert_allclose(together.surface_displacement_mm[i], alone.surface_displacement_mm[0], atol=1e-12)
