@@ -3,14 +3,31 @@
 from __future__ import annotations
 
 import argparse
-
-from pcnl_rig.commands import not_built
+from pathlib import Path
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "demo",
         help="run the thesis' 20 mm/s depth series on the embedded simulated rig and report it",
-        description="run the thesis' 20 mm/s depth series on the embedded simulated rig and report it.",
+        description="Start the simulated UR5 and FT300 (wire-level doubles on local sockets and a pseudo-terminal), "
+                    "run the thesis' 20 mm/s series to 50, 100 and 150 mm through the production drivers, runner "
+                    "and safety monitors, then print a summary and write a measured-versus-model report.",
     )
-    not_built(p, "pcnl-rig demo", 7)
+    p.add_argument("--out", type=Path, default=Path("runs"), help="where the recordings and report go "
+                                                                  "(default: ./runs)")
+    p.add_argument("--protocol", type=Path, default=None, help="another protocol to demo "
+                                                               "(default: protocols/thesis-depth-series.toml)")
+    p.add_argument("--model", default="gel10", help="model preset or parameter file (default: gel10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulated noise (default: 0)")
+    p.set_defaults(func=handler)
+
+
+def handler(args: argparse.Namespace) -> int:
+    from pcnl_rig.experiment.demo import DEMO_PROTOCOL, run_demo
+    from pcnl_rig.logsetup import stderr_console
+
+    result = run_demo(args.out, protocol_path=args.protocol or DEMO_PROTOCOL, model=args.model, seed=args.seed,
+                      console=stderr_console)
+    stderr_console.print(f"demo finished in {result.elapsed_s:.0f} s: {result.series.status}")
+    return 0 if result.series.status == "success" else 2

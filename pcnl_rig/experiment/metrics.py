@@ -9,6 +9,10 @@ import numpy as np
 
 #: A drop of the axial force by this fraction of the running peak marks the puncture (the tip breaking the surface).
 PUNCTURE_DROP_FRACTION = 0.3
+#: Samples in the moving mean applied before peak and puncture detection (FT300 noise is ~0.5 N in fz).
+SMOOTH_SAMPLES = 5
+#: A running peak below this is noise, not a puncture (N).
+MIN_PUNCTURE_PEAK_N = 0.5
 #: The steady phase starts this far past the puncture and ends this far before full depth (mm).
 STEADY_MARGIN_MM = 5.0
 
@@ -33,13 +37,19 @@ class TrialMetrics:
 def insertion_metrics(depth_mm: np.ndarray, force_n: np.ndarray, target_depth_mm: float) -> TrialMetrics:
     """Figures of an insertion from its (depth, axial force) samples, in time order.
 
+    The force is smoothed by a :data:`SMOOTH_SAMPLES` moving mean first (the peak of raw noisy samples is biased up).
     Puncture: the first point in the gel where the force has fallen by :data:`PUNCTURE_DROP_FRACTION` from its
-    running peak; its depth is that of the running peak.  No such drop: the depth of the overall peak.
+    running peak (of at least :data:`MIN_PUNCTURE_PEAK_N`); its depth is that of the running peak.  No such drop: the
+    depth of the overall peak.
     """
     d = np.asarray(depth_mm, dtype=float)
-    f = np.asarray(force_n, dtype=float)
+    raw = np.asarray(force_n, dtype=float)
+    keep = np.isfinite(d) & np.isfinite(raw)
+    d, raw = d[keep], raw[keep]
     if d.size == 0:
         return TrialMetrics()
+    k = min(SMOOTH_SAMPLES, d.size)
+    f = np.convolve(raw, np.ones(k) / k, mode="same") if k > 1 else raw
     in_gel = d > 0.0
     i_peak = int(np.argmax(f))
     peak = float(f[i_peak])
@@ -48,11 +58,11 @@ def insertion_metrics(depth_mm: np.ndarray, force_n: np.ndarray, target_depth_mm
     for i in np.flatnonzero(in_gel):
         if f[i] > running_peak:
             running_peak, i_run = float(f[i]), int(i)
-        elif running_peak > 0 and f[i] < (1.0 - PUNCTURE_DROP_FRACTION) * running_peak:
+        elif running_peak >= MIN_PUNCTURE_PEAK_N and f[i] < (1.0 - PUNCTURE_DROP_FRACTION) * running_peak:
             puncture = float(d[i_run])
             break
     lo, hi = puncture + STEADY_MARGIN_MM, target_depth_mm - STEADY_MARGIN_MM
     steady = (d >= lo) & (d <= hi)
-    mean = float(np.mean(f[steady])) if np.any(steady) else math.nan
+    mean = float(np.mean(raw[steady])) if np.any(steady) else math.nan
     return TrialMetrics(peak_force_n=peak, peak_depth_mm=float(d[i_peak]), puncture_depth_mm=puncture,
                         steady_mean_force_n=mean, max_depth_mm=float(np.max(d)), samples=int(d.size))

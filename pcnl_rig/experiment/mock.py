@@ -83,7 +83,7 @@ class MockRobot:
                         self._pose = self._pose.translated(v * step)
                         speed = tuple(float(x) for x in v * self._speed)  # type: ignore[assignment]
                 state = RobotState(monotonic_ns(), 0.0, self._pose, tcp_speed=(*speed, 0.0, 0.0, 0.0),
-                                   safety_mode=self.safety_mode)
+                                   safety_mode=self.safety_mode, runtime_state=2)
             if self.stalled:
                 continue
             self._latest = state

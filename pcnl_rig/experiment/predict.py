@@ -2,70 +2,63 @@
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
 
 import numpy as np
 
 from pcnl_rig.experiment.plan import trial_order
 from pcnl_rig.experiment.protocol import Protocol
-
-log = logging.getLogger(__name__)
+from pcnl_rig.model.insertion import simulate_insertion
+from pcnl_rig.model.params import ModelParams
+from pcnl_rig.model.presets import preset
+from pcnl_rig.model.tomlio import load_params
 
 
 @dataclass(frozen=True, slots=True)
 class PredictedCurve:
-    """The model's axial force (N) against tip depth (mm) for one speed and depth."""
+    """The model's axial force (N, positive = resisting) against tip depth (mm) and time (s) for one insertion."""
 
+    t_s: np.ndarray
     depth_mm: np.ndarray
     axial_force_n: np.ndarray
 
     @property
     def peak_n(self) -> float:
-        return float(np.max(np.abs(self.axial_force_n))) if self.axial_force_n.size else 0.0
+        return float(np.max(self.axial_force_n)) if self.axial_force_n.size else 0.0
 
 
-def _model_params(model: str) -> Any:
-    from pathlib import Path
+def model_params(model: str) -> ModelParams:
+    """A preset name (``gel10``) or a parameter file (``.toml``).
 
-    from pcnl_rig import model as m
-
-    if Path(model).suffix == ".toml":
-        return m.load_params(model)  # type: ignore[attr-defined]
-    return m.preset(model)  # type: ignore[attr-defined]
-
-
-def predict_curve(model: str, speed_mm_s: float, depth_mm: float) -> PredictedCurve:
-    """Simulate one constant-velocity insertion with the model.
-
-    :param model: a preset name (``gel10``) or a parameter file (``.toml``).
-    :raises ConfigError: the preset or file is unknown or invalid (from the model package).
+    :raises ConfigError: the preset or file is unknown or invalid.
     """
-    from pcnl_rig import model as m
-
-    result = m.simulate_insertion(_model_params(model), speed_mm_s=speed_mm_s, depth_mm=depth_mm)  # type: ignore[attr-defined]
-    depth = np.asarray(result.depth_mm, dtype=float).reshape(-1)
-    force = np.asarray(result.axial_force_n, dtype=float).reshape(-1)
-    return PredictedCurve(depth, force)
+    if Path(model).suffix == ".toml":
+        return load_params(model)
+    return preset(model)
 
 
-def predict_peaks(protocol: Protocol, model: str) -> list[float] | None:
-    """The predicted peak axial force (N) of every trial in execution order; None when the model is unavailable."""
-    try:
-        from pcnl_rig import model as m
+def predict_curve(params: ModelParams, speed_mm_s: float, depth_mm: float, *, accel_mm_s2: float = 1000.0,
+                  standoff_mm: float = 5.0) -> PredictedCurve:
+    """Simulate one constant-velocity insertion, as the runner performs it."""
+    result = simulate_insertion(params, speed_mm_s=speed_mm_s, depth_mm=depth_mm, accel_mm_s2=accel_mm_s2,
+                                standoff_mm=standoff_mm)
+    return PredictedCurve(np.asarray(result.t_s, dtype=float), np.asarray(result.tip_depth_mm[0], dtype=float),
+                          np.asarray(result.axial_force_n[0], dtype=float))
 
-        if not hasattr(m, "simulate_insertion"):
-            raise ImportError("pcnl_rig.model.simulate_insertion")
-    except ImportError:
-        # The model package is optional for planning: a dry run without it still checks every target.
-        log.warning("the needle–tissue model is not available: no predicted forces in the plan")
-        return None
+
+def predict_peaks(protocol: Protocol, model: str) -> list[float]:
+    """The predicted peak axial force (N) of every trial in execution order.
+
+    :raises ConfigError: the model preset or file is unknown or invalid.
+    """
+    params = model_params(model)
     cache: dict[tuple[float, float], float] = {}
     peaks = []
     for speed, depth, _ in trial_order(protocol):
         key = (speed, depth)
         if key not in cache:
-            cache[key] = predict_curve(model, speed, depth).peak_n
+            cache[key] = predict_curve(params, speed, depth, accel_mm_s2=protocol.insertion.acceleration_mm_s2,
+                                       standoff_mm=protocol.approach.standoff_mm).peak_n
         peaks.append(cache[key])
     return peaks

@@ -17,18 +17,20 @@ import logging
 import math
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from contextlib import AbstractContextManager, ExitStack
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pcnl_rig.config import rig_to_toml
+from pcnl_rig.config import RigConfig, rig_to_toml
 from pcnl_rig.errors import DeviceFault, RigTimeoutError, SafetyTrip
 from pcnl_rig.experiment.index import write_index
 from pcnl_rig.experiment.interrupt import Interrupted, InterruptGuard
 from pcnl_rig.experiment.metrics import TrialMetrics, insertion_metrics
 from pcnl_rig.experiment.plan import FT300_RATE_HZ, Phase, Plan, Trial, move_duration_s, site_pose, tip_depth_mm
+from pcnl_rig.experiment.predict import PredictedCurve
 from pcnl_rig.experiment.progress import ProgressSink, ProgressSnapshot
 from pcnl_rig.experiment.protocol import effective_workspace
 from pcnl_rig.experiment.rig import Rig
@@ -112,19 +114,33 @@ class _Live:
 class Runner:
     """Executes a plan on a rig.
 
-    :param rig: the connected rig (production adapters or the mock).
+    :param rig: the connected rig (production adapters or the mock), or a function returning a context manager that
+        connects it (:func:`~pcnl_rig.experiment.devices.connect_rig`) — then a failure to connect is recorded too.
+    :param config: the rig file, required when ``rig`` is a connector.
     :param plan: a plan that passed every check (:func:`~pcnl_rig.experiment.dryrun.require_plan_ok`).
     :param out_dir: where the series' files go (created; must not exist or be empty).
     :param run_info: operator, notes, protocol file bytes (``protocol_bytes``) and anything else to record.
     :param recorder_factory: makes a :class:`Recorder` (path, run_start=…, attachments=…, view=…).
     :param progress: the live display.
     :param interrupt: the Ctrl-C guard (the runner installs one itself when not given).
+    :param predictor: the model's curve for a trial, recorded on ``/model/prediction`` aligned with the insertion.
     """
 
-    def __init__(self, rig: Rig, plan: Plan, out_dir: Path, run_info: dict[str, Any] | None = None, *,
+    def __init__(self, rig: Rig | Callable[[], AbstractContextManager[Rig]], plan: Plan, out_dir: Path,
+                 run_info: dict[str, Any] | None = None, *, config: RigConfig | None = None,
                  recorder_factory: RecorderFactory = Recorder, progress: ProgressSink | None = None,
-                 interrupt: InterruptGuard | None = None, view: Any = None) -> None:
-        self.rig = rig
+                 interrupt: InterruptGuard | None = None, view: Any = None,
+                 predictor: Callable[[Trial], PredictedCurve] | None = None) -> None:
+        if isinstance(rig, Rig):
+            self._connect: Callable[[], AbstractContextManager[Rig]] | None = None
+            self.rig = rig
+            cfg = rig.config
+        else:
+            if config is None:
+                raise TypeError("Runner: pass config= with a connector")
+            self._connect = rig
+            cfg = config
+        self.config = cfg
         self.plan = plan
         self.out_dir = Path(out_dir)
         self.info = dict(run_info or {})
@@ -132,6 +148,9 @@ class Runner:
         self.progress = progress or ProgressSink()
         self.interrupt = interrupt or InterruptGuard()
         self._view = view
+        self._predictor = predictor
+        #: The model's curve of each trial (by trial index), when a predictor was given.
+        self.curves: dict[int, PredictedCurve] = {}
         self.state = "idle"
         self._tick = threading.Event()  # never set: a timed wait for polling loops
         self._live = _Live()
@@ -141,7 +160,7 @@ class Runner:
         self._phase_t0 = 0.0
         self._remaining_s = plan.duration_s
         self._failed = 0
-        protocol, cfg = plan.protocol, rig.config
+        protocol = plan.protocol
         lim = protocol.limits
         self.limits = SafetyLimits(
             max_force_n=min(lim.max_force_n, cfg.limits.max_force_n),
@@ -157,7 +176,7 @@ class Runner:
 
     # ------------------------------------------------------------ reader threads
     def _stop_arm(self) -> int | None:
-        return self.rig.robot.stop()
+        return self.rig.robot.stop() if hasattr(self, "rig") else None
 
     def _on_trip(self, trip: Trip) -> None:
         self.trip_events.append(trip)
@@ -209,8 +228,11 @@ class Runner:
         attachments = self._attachments()
         self.monitor.watch_interrupt(self.interrupt)
         with self.interrupt, self.monitor, self._recorder_factory(
-                series_path, run_start=self._series_start(), attachments=attachments) as series:
+                series_path, run_start=self._series_start(), attachments=attachments) as series, ExitStack() as stack:
             try:
+                if self._connect is not None:
+                    self._set_state("connecting", series)
+                    self.rig = stack.enter_context(self._connect())
                 self._set_state("preflight", series)
                 self._preflight(series)
                 self._set_state("running", series)
@@ -225,6 +247,7 @@ class Runner:
             finally:
                 self._set_state("stopping", series)
                 self._stop_quietly()
+                self.monitor.disarm()  # disconnecting halts the control program: that is no trip
                 write_index(index_path, [r.index_row(self.out_dir) for r in results])
                 series.event("note", "series_end", status=status, reason=reason, trials=len(results),
                              failed=sum(r.status != "success" for r in results))
@@ -299,6 +322,8 @@ class Runner:
         self._trial = trial
         site = trial.site
         self.monitor.arm(depth_of=lambda s: tip_depth_mm(site, s.tcp_pose))
+        if self._predictor is not None and trial.index not in self.curves:
+            self.curves[trial.index] = self._predictor(trial)  # before any motion: the model takes a moment
         t0, w0 = monotonic_ns(), wall_ns()
         result = TrialResult(trial, "fail", "the trial did not finish", path, start_wall_ns=w0)
         results.append(result)  # before anything can fail, so the index always has the row
@@ -309,7 +334,7 @@ class Runner:
             try:
                 for phase in trial.phases:
                     self._run_phase(trial, phase, rec, result)
-                result.status = "success"
+                result.status, result.reason = "success", ""
                 rec.stop("success", "", **result.metrics.as_fields())
             except SafetyTrip as trip_err:
                 self._after_trip(trial, rec, result, trip_err)
@@ -346,6 +371,7 @@ class Runner:
                 self.monitor.set_force_check(True)
             rec.event("note", "zero_offset", trial=trial.index, offset=list(result.offset.as_tuple()))
         elif phase.name == "insert":
+            self._record_prediction(trial, rec)
             self._live.insert_samples = []
             self._move(phase, rec, trial)
             samples = np.array(self._live.insert_samples or [(math.nan, math.nan)], dtype=float)
@@ -356,6 +382,17 @@ class Runner:
         else:
             self._wait(phase.duration_s)
         self._remaining_s -= phase.duration_s
+
+    def _record_prediction(self, trial: Trial, rec: Recorder) -> None:
+        """The model's curve on ``/model/prediction``, its time zero at the start of the insertion (~100 Hz)."""
+        curve = self.curves.get(trial.index)
+        if curve is None or curve.t_s.size < 2:
+            return
+        t0 = monotonic_ns()
+        step = max(1, round(0.01 / float(curve.t_s[1] - curve.t_s[0])))
+        for i in range(0, curve.t_s.size, step):
+            rec.record_prediction(t0 + int(float(curve.t_s[i]) * 1e9), depth_mm=float(curve.depth_mm[i]),
+                                  axial_force_n=float(curve.axial_force_n[i]))
 
     def _move(self, phase: Phase, rec: Recorder, trial: Trial) -> None:
         assert phase.target is not None
@@ -452,9 +489,16 @@ class Runner:
             self._tick.wait(LOOP_PERIOD_S)
 
     def _retract_after_trip(self, trial: Trial, rec: Recorder) -> bool:
+        """Pull the needle out along its axis to the travel height, still watched by every monitor.
+
+        Right after a force trip the force is at the protocol's limit by definition, so while pulling out the force
+        monitor enforces the rig file's hard limit instead; a force beyond even that leaves the needle where it is.
+        """
         ret = self.plan.protocol.retraction
-        if abs(self._live.force_n) > self.limits.max_force_n:
-            rec.event("note", "no_retract", trial=trial.index, reason="force still beyond the limit")
+        hard = self.config.limits.max_force_n
+        if abs(self._live.force_n) > hard:
+            rec.event("note", "no_retract", trial=trial.index, reason=f"force {self._live.force_n:.2f} N beyond the "
+                      f"rig's hard limit {hard:g} N")
             return False
         target = site_pose(trial.site, (self.plan.travel_z_m - trial.site.surface[2]) * 1000.0)
         state = self.rig.robot.latest_state()
@@ -462,8 +506,10 @@ class Runner:
         distance = 1000.0 * math.dist((here.x, here.y, here.z), (target.x, target.y, target.z))
         phase = Phase("retract", move_duration_s(distance, ret.speed_mm_s, ret.acceleration_mm_s2), target,
                       ret.speed_mm_s, ret.acceleration_mm_s2, distance)
+        protocol_limits = self.monitor.limits
+        self.monitor.limits = replace(protocol_limits, max_force_n=hard)
         self.monitor.arm()
-        rec.phase("retract_after_trip", trial=trial.index)
+        rec.phase("retract_after_trip", trial=trial.index, max_force_n=hard)
         try:
             self._move(phase, rec, trial)
         except SafetyTrip as again:
@@ -474,9 +520,13 @@ class Runner:
             self._stop_quietly()
             rec.event("note", "no_retract", trial=trial.index, reason=str(err))
             return False
+        finally:
+            self.monitor.limits = protocol_limits
         return True
 
     def _stop_quietly(self) -> None:
+        if not hasattr(self, "rig"):
+            return  # never connected: nothing can be moving
         try:
             self.rig.robot.stop()
         except Exception as err:  # on the way out nothing may mask the original cause; the driver's watchdog holds
@@ -499,7 +549,7 @@ class Runner:
 
     # -------------------------------------------------------------- metadata
     def _attachments(self) -> dict[str, tuple[bytes, str]]:
-        out = {"rig.toml": (rig_to_toml(self.rig.config).encode(), "application/toml")}
+        out = {"rig.toml": (rig_to_toml(self.config).encode(), "application/toml")}
         proto = self.info.get("protocol_bytes")
         if isinstance(proto, bytes):
             out["protocol.toml"] = (proto, "application/toml")
@@ -519,8 +569,8 @@ class Runner:
             "limits": {"max_force_n": self.limits.max_force_n, "max_depth_mm": self.limits.max_depth_mm,
                        "force_stale_s": self.limits.force_stale_s, "robot_stale_s": self.limits.robot_stale_s,
                        "workspace": self.limits.workspace.model_dump()},
-            "rig": self.rig.config.model_dump(),
-            "devices": self.rig.identity,
+            "rig": self.config.model_dump(),
+            "devices": self.rig.identity if hasattr(self, "rig") else {},
             "series_dir": str(self.out_dir),
         }
 

@@ -23,8 +23,10 @@ log = logging.getLogger(__name__)
 
 #: Monitors whose trip leaves the arm able to pull the needle back out safely (the devices still work).
 RETRACTABLE = frozenset({"force", "depth"})
-#: How often the watchdog looks at the streams' ages (s): well below the stale limits.
-WATCHDOG_PERIOD_S = 0.002
+#: How often the watchdog looks at the streams' ages and the Ctrl-C flag (s): well below the stale limits.
+WATCHDOG_PERIOD_S = 0.004
+#: RTDE runtime_state of a running program; anything else means the control program no longer moves the arm.
+RUNTIME_PLAYING = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,8 +44,8 @@ class SafetyLimits:
 class Trip:
     """One safety trip and its numbers.
 
-    :param monitor: force | depth | workspace | protective_stop | emergency_stop | stale_force | stale_robot |
-        device_fault.
+    :param monitor: force | depth | workspace | protective_stop | emergency_stop | program_stopped | stale_force |
+        stale_robot.
     :param t_sample_ns: host receipt time of the sample that crossed the limit (monotonic ns).
     :param t_stop_ns: when the stop command was written (monotonic ns; the driver's own stamp when it gives one).
     :param depth_at_trip_mm: tip depth (latest robot state) when the trip happened.
@@ -204,6 +206,10 @@ class SafetyMonitor:
         elif state.protective_stopped:
             self.fire("protective_stop", float(state.safety_mode), 1.0, t,
                       f"protective stop on the robot (safety mode {state.safety_mode})")
+        elif state.runtime_state != RUNTIME_PLAYING:
+            self.fire("program_stopped", float(state.runtime_state), float(RUNTIME_PLAYING), t,
+                      f"the control program on the robot stopped (runtime state {state.runtime_state}): its RTDE "
+                      "watchdog, the pendant or a dashboard stop ended it")
         elif depth > lim.max_depth_mm:
             self.fire("depth", depth, lim.max_depth_mm, t,
                       f"tip depth {depth:.2f} mm beyond the limit {lim.max_depth_mm:g} mm")

@@ -17,8 +17,8 @@ ROOT = Path(__file__).resolve().parents[2]
 DEPTH_PROTOCOL = ROOT / "protocols" / "thesis-depth-series.toml"
 
 
-#: A rig whose stale-stream limit allows the fast protocol's 0.4 s.
-TEST_LIMITS = LimitsConfig(force_stale_s=0.4)
+#: A rig whose stale-stream limit allows the fast protocol's 1 s.
+TEST_LIMITS = LimitsConfig(force_stale_s=1.0)
 
 
 def fast_protocol_dict() -> dict[str, Any]:
@@ -32,7 +32,7 @@ def fast_protocol_dict() -> dict[str, Any]:
     data["retraction"].update(speed_mm_s=150.0, acceleration_mm_s2=1500.0)
     data["series"].update(speeds_mm_s=[40.0], depths_mm=[10.0, 15.0, 20.0])
     # Generous stale limits: the test machine is shared and busy; a real stall is indefinite and still trips them.
-    data["limits"].update(force_stale_s=0.4, robot_stale_s=0.4)
+    data["limits"].update(force_stale_s=1.0, robot_stale_s=1.0)
     return data
 
 

@@ -50,6 +50,11 @@ def _watch(robot: MockRobot, when: Callable[[], bool], then: Callable[[], None])
     robot.subscribe(cb)
 
 
+def _tip_z(robot: MockRobot) -> float:
+    state = robot.latest_state()
+    return state.tcp_pose.z if state is not None else 1.0
+
+
 def test_full_series_succeeds_and_files_load(rig: tuple[Rig, MockRobot, MockSensor], tmp_path: Path,
                                              make_protocol: Callable[..., Protocol]) -> None:
     r, robot, _ = rig
@@ -113,9 +118,9 @@ def test_force_trip_continue_goes_on_with_fresh_site(rig: tuple[Rig, MockRobot, 
 def test_force_stream_stall_trips(rig: tuple[Rig, MockRobot, MockSensor], tmp_path: Path,
                                   make_protocol: Callable[..., Protocol]) -> None:
     r, robot, sensor = rig
-    _watch(robot, lambda: (robot.latest_state() is not None and robot.latest_state().tcp_pose.z < 0.095),  # type: ignore[union-attr]
-           lambda: setattr(sensor, "stalled", True))
-    result = _runner(r, make_protocol(), tmp_path / "s").run()
+    # Stall at full depth of the first trial (10 mm), with a dwell longer than the stale limit.
+    _watch(robot, lambda: _tip_z(robot) < 0.0905, lambda: setattr(sensor, "stalled", True))
+    result = _runner(r, make_protocol(lambda d: d["insertion"].update(dwell_s=3.0)), tmp_path / "s").run()
     first = result.trials[0]
     assert first.trip is not None and first.trip.monitor == "stale_force"
     assert not first.retracted  # no force sensing: the arm is left where it stopped
@@ -126,8 +131,7 @@ def test_force_stream_stall_trips(rig: tuple[Rig, MockRobot, MockSensor], tmp_pa
 def test_protective_stop_trips_and_never_retracts(rig: tuple[Rig, MockRobot, MockSensor], tmp_path: Path,
                                                   make_protocol: Callable[..., Protocol]) -> None:
     r, robot, _ = rig
-    _watch(robot, lambda: robot.latest_state() is not None and robot.latest_state().tcp_pose.z < 0.095,  # type: ignore[union-attr]
-           lambda: setattr(robot, "safety_mode", 3))
+    _watch(robot, lambda: _tip_z(robot) < 0.095, lambda: setattr(robot, "safety_mode", 3))
     result = _runner(r, make_protocol(), tmp_path / "s").run()
     first = result.trials[0]
     assert first.trip is not None and first.trip.monitor == "protective_stop"
@@ -144,8 +148,7 @@ def test_interrupt_stops_motion_first_then_closes_files(rig: tuple[Rig, MockRobo
         guard.request()
         guard.request()
 
-    _watch(robot, lambda: robot.latest_state() is not None and robot.latest_state().tcp_pose.z < 0.095,  # type: ignore[union-attr]
-           ctrl_c_twice)
+    _watch(robot, lambda: _tip_z(robot) < 0.095, ctrl_c_twice)
     runner = _runner(r, make_protocol(), tmp_path / "s", interrupt=guard)
     result = runner.run()
     assert result.status == "abort"

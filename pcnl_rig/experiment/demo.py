@@ -1,0 +1,101 @@
+"""`pcnl-rig demo`: the thesis' 20 mm/s depth series on the embedded simulated rig, with a summary and a report.
+
+It runs exactly what a lab run runs — the production UR5 and FT300 drivers, the runner, the safety monitors and the
+recorder — against the wire-level doubles (a UR controller on local TCP ports and an FT300 on a pseudo-terminal),
+whose gel scene is built from the protocol's own entry sites.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rich.console import Console
+
+import pcnl_rig
+from pcnl_rig.config import LimitsConfig, RigConfig
+from pcnl_rig.experiment.devices import connect_rig
+from pcnl_rig.experiment.dryrun import require_plan_ok
+from pcnl_rig.experiment.plan import Trial, build_plan
+from pcnl_rig.experiment.predict import PredictedCurve, model_params, predict_curve, predict_peaks
+from pcnl_rig.experiment.progress import ProgressSink, RichProgress
+from pcnl_rig.experiment.protocol import Protocol, load_and_check, protocol_text
+from pcnl_rig.experiment.report import write_series_report
+from pcnl_rig.experiment.runner import Runner, SeriesResult
+from pcnl_rig.experiment.session import series_dir, summary_table
+
+#: The shipped protocols, next to the package in a checkout.
+PROTOCOLS_DIR = Path(pcnl_rig.__file__).resolve().parents[1] / "protocols"
+DEMO_PROTOCOL = PROTOCOLS_DIR / "thesis-depth-series.toml"
+
+
+#: The doubles run in the same Python process as the drivers and the runner: a busy machine can freeze all of them at
+#: once for a couple of hundred milliseconds, which no real rig does.  The demo therefore relaxes the stale-stream
+#: limits and the control program's RTDE watchdog; a lab run keeps the rig file's and the protocol's values.
+IN_PROCESS_STALE_S = 1.0
+IN_PROCESS_WATCHDOG_HZ = 2.0
+SIM_LIMITS = LimitsConfig(force_stale_s=IN_PROCESS_STALE_S)
+
+
+def in_process_rig(rig: RigConfig) -> RigConfig:
+    """The simulated rig's configuration with the watchdog relaxed for doubles sharing the runner's process."""
+    return rig.model_copy(update={"robot": rig.robot.model_copy(update={"watchdog_min_hz": IN_PROCESS_WATCHDOG_HZ})})
+
+
+def in_process_protocol(protocol: Protocol) -> Protocol:
+    """The protocol with stale-stream limits relaxed for doubles sharing the runner's process."""
+    limits = protocol.limits.model_copy(update={"force_stale_s": IN_PROCESS_STALE_S,
+                                                "robot_stale_s": IN_PROCESS_STALE_S})
+    return protocol.model_copy(update={"limits": limits})
+
+
+@dataclass(frozen=True, slots=True)
+class DemoResult:
+    """The series and where its report is."""
+
+    series: SeriesResult
+    report: Path
+    elapsed_s: float
+
+
+def run_demo(out_dir: Path, *, protocol_path: Path = DEMO_PROTOCOL, model: str = "gel10", seed: int = 0,
+             console: Console | None = None, progress: bool = True) -> DemoResult:
+    """Start the doubles, run the protocol on them, write the report.
+
+    :raises RigError: the protocol is invalid, or the simulated rig failed (recorded in the series file).
+    """
+    from pcnl_rig.sim_doubles.simrig import SimRig
+    from pcnl_rig.sim_doubles.world import GelScene
+
+    console = console or Console(stderr=True)
+    t0 = time.monotonic()
+    protocol = load_and_check(protocol_path, RigConfig())  # refuse a bad file before starting anything
+    scene = GelScene.from_sites([s.surface for s in protocol.sites])
+    params = model_params(model)
+    console.print(f"[bold]pcnl-rig demo[/]: {protocol.name} ({protocol.n_trials} trials) on the simulated rig "
+                  f"(UR controller double + FT300 double, model '{model}', seed {seed})")
+    with SimRig(scene, params=params, seed=seed, limits=SIM_LIMITS) as sim:
+        rig = in_process_rig(sim.rig)
+        protocol = in_process_protocol(load_and_check(protocol_path, rig))
+        plan = build_plan(protocol, rig, start=sim.home_pose(), predicted_peaks=predict_peaks(protocol, model))
+        require_plan_ok(plan, str(protocol_path))
+        directory = series_dir(out_dir, f"demo_{protocol.name}")
+        info = {"operator": "demo (simulated rig)", "notes": "pcnl-rig demo", "protocol_path": str(protocol_path),
+                "protocol_bytes": protocol_text(protocol_path), "model": model, "seed": seed}
+
+        def predictor(trial: Trial) -> PredictedCurve:
+            return predict_curve(params, trial.speed_mm_s, trial.depth_mm,
+                                 accel_mm_s2=protocol.insertion.acceleration_mm_s2,
+                                 standoff_mm=protocol.approach.standoff_mm)
+
+        sink: ProgressSink = RichProgress(console) if progress else ProgressSink()
+        with sink:
+            runner = Runner(lambda: connect_rig(rig), plan, directory, info, config=rig, progress=sink,
+                            predictor=predictor)
+            result = runner.run()
+    report = write_series_report(result, runner.curves, directory / "report")
+    console.print(summary_table(result))
+    console.print(f"recordings: {directory}\nreport: {report} (one measured-versus-model PNG per trial)")
+    return DemoResult(result, report, time.monotonic() - t0)
+

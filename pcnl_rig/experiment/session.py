@@ -1,0 +1,80 @@
+"""One series from the command line: connect, run with a live display, print the summary — `pcnl-rig run`'s body."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from pcnl_rig.config import RigConfig
+from pcnl_rig.experiment.devices import connect_rig
+from pcnl_rig.experiment.plan import Plan
+from pcnl_rig.experiment.progress import ProgressSink, RichProgress
+from pcnl_rig.experiment.runner import Runner, SeriesResult
+from pcnl_rig.logsetup import stderr_console
+
+
+def series_dir(out_dir: Path, protocol_name: str) -> Path:
+    """A new directory for one series: ``<out>/<UTC date-time>_<protocol>`` (never reused)."""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    path = Path(out_dir) / f"{stamp}_{protocol_name}"
+    n = 1
+    while path.exists():
+        n += 1
+        path = Path(out_dir) / f"{stamp}_{protocol_name}_{n}"
+    return path
+
+
+def _fmt(value: float | None, digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    return f"{value:.{digits}f}"
+
+
+def summary_table(result: SeriesResult) -> Table:
+    """One row per trial: status, headline figures and the model's prediction."""
+    colour = {"success": "green", "abort": "yellow", "fail": "red"}
+    table = Table(title=f"series {result.status.upper()}" + (f": {result.reason}" if result.reason else ""),
+                  title_style=f"bold {colour.get(result.status, 'white')}")
+    for col in ("trial", "site", "mm/s", "depth", "status", "peak N", "model N", "punct. mm", "steady N"):
+        table.add_column(col, justify="left" if col in ("site", "status") else "right", no_wrap=True)
+    for r in result.trials:
+        t, m = r.trial, r.metrics
+        table.add_row(str(t.index), t.site.name, f"{t.speed_mm_s:g}", f"{t.depth_mm:g}",
+                      f"[{colour.get(r.status, 'white')}]{r.status}[/]", _fmt(m.peak_force_n),
+                      _fmt(t.predicted_peak_n), _fmt(m.puncture_depth_mm, 1), _fmt(m.steady_mean_force_n))
+    return table
+
+
+def run_series(plan: Plan, rig: RigConfig, *, protocol_path: Path, rig_path: Path | None, operator: str,
+               notes: str, out_dir: Path, view: bool = False, model: str = "gel10",
+               console: Console | None = None, quiet: bool = False) -> SeriesResult:
+    """Connect the rig of ``rig``, run ``plan`` with a live display, print the summary and the files written.
+
+    :raises RigError: a device could not be reached, or failed (recorded as ``fail`` in the series file first).
+    """
+    console = console or stderr_console
+    directory = series_dir(out_dir, plan.protocol.name)
+    info: dict[str, Any] = {"operator": operator, "notes": notes, "protocol_path": str(protocol_path),
+                            "rig_path": str(rig_path or ""), "model": model,
+                            "protocol_bytes": Path(protocol_path).read_bytes()}
+    sink = _view_sink(directory) if view else None
+    progress: ProgressSink = ProgressSink() if quiet else RichProgress(console)
+    with progress:
+        runner = Runner(lambda: connect_rig(rig), plan, directory, info, config=rig, progress=progress, view=sink)
+        result = runner.run()
+    console.print(summary_table(result))
+    console.print(f"recordings: {result.out_dir}  (index: {result.index_path.name}; inspect a trial with "
+                  f"'pcnl-rig inspect FILE')")
+    return result
+
+
+def _view_sink(directory: Path) -> Any:
+    """A live rerun viewer for the run (``--view``)."""
+    from pcnl_rig.recording.rerun_sink import RerunSink
+
+    return RerunSink(spawn=True)
