@@ -20,7 +20,7 @@ def make_ur5(d: URControllerDouble, **kwargs: object) -> UR5:
     """A facade pointed at the double (not yet connected)."""
     options: dict[str, object] = {"frequency_hz": d.frequency_hz, "watchdog_min_hz": 5.0}
     options.update(kwargs)
-    return UR5("127.0.0.1", rtde_port=d.rtde_port, dashboard_port=d.dashboard_port,
+    return UR5(d.host, rtde_port=d.rtde_port, dashboard_port=d.dashboard_port,
                secondary_port=d.secondary_port, **options)  # type: ignore[arg-type]
 
 
