@@ -96,6 +96,7 @@ class UR5:
         self._closing = threading.Event()
         self.messages: list[TextMessage] = []
         self.connected = False
+        self._polyscope: str | None = None
 
     @classmethod
     def from_config(cls, cfg: RobotConfig, tool: ToolConfig | None = None) -> UR5:
@@ -128,6 +129,7 @@ class UR5:
             if not self.dashboard.is_in_remote_control():
                 raise DeviceFault(f"UR at {self.host} is in local control: switch the teach pendant to remote "
                                   f"control (Settings > System > Remote Control) before connecting")
+            self._polyscope = self.dashboard.polyscope_version()
             self._check_ready()
             self.rtde.connect()
             self._seq = self._initial_seq()
@@ -220,6 +222,20 @@ class UR5:
         """Call ``callback(True)`` when the state stream goes stale, ``callback(False)`` when it recovers."""
         self._stale_subscribers.append(callback)
         return lambda: self._stale_subscribers.remove(callback) if callback in self._stale_subscribers else None
+
+    @property
+    def controller_version(self) -> tuple[int, int, int, int] | None:
+        """The controller software version RTDE reported (major, minor, bugfix, build)."""
+        return self.rtde.controller_version
+
+    @property
+    def identity(self) -> dict[str, object]:
+        """What to record about the arm in a run's metadata."""
+        version = self.rtde.controller_version
+        return {"controller_version": ".".join(map(str, version)) if version else None,
+                "polyscope_version": self._polyscope, "rtde_protocol": self.rtde.protocol_version,
+                "rtde_frequency_hz": self.frequency_hz, "register_base": self.layout.register_base,
+                "watchdog_min_hz": self.layout.watchdog_hz}
 
     @property
     def latest_state(self) -> RobotState | None:
