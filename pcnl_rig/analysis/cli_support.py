@@ -38,16 +38,24 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                    help="force drop that counts as a puncture (default %(default)s N; at least 6 σ of the noise)")
     s.add_argument("--puncture-window", type=float, default=SegmentOptions.puncture_window_mm, metavar="MM",
                    help="the drop must happen within this much travel (default %(default)s mm)")
+    s.add_argument("--knee", type=float, default=None, metavar="RATIO",
+                   help="also take a knee as the first puncture: the loading slope falling below RATIO times itself "
+                        "(e.g. 0.25; for tissue that gives way without a force drop, like the liver data)")
+    s.add_argument("--knee-window", type=float, default=SegmentOptions.knee_window_mm, metavar="MM",
+                   help="travel over which the slopes around a knee are measured (default %(default)s mm)")
 
 
 def segment_options(args: argparse.Namespace) -> SegmentOptions:
     """:raises ConfigError: for a non-positive threshold."""
-    for name in ("contact_threshold", "puncture_drop", "puncture_window"):
+    for name in ("contact_threshold", "puncture_drop", "puncture_window", "knee_window"):
         v = getattr(args, name)
         if not (isinstance(v, float) and math.isfinite(v) and v > 0):
             raise ConfigError(f"--{name.replace('_', '-')} = {v!r}: must be a positive number")
+    if args.knee is not None and not (0.0 < args.knee < 1.0):
+        raise ConfigError(f"--knee = {args.knee!r}: must lie between 0 and 1 (the slope ratio)")
     return SegmentOptions(contact_threshold_n=args.contact_threshold, puncture_drop_n=args.puncture_drop,
-                          puncture_window_mm=args.puncture_window)
+                          puncture_window_mm=args.puncture_window, knee_ratio=args.knee,
+                          knee_window_mm=args.knee_window)
 
 
 def load_runs(paths: Sequence[Path], args: argparse.Namespace) -> list[RunLike]:

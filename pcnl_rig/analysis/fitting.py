@@ -6,11 +6,12 @@ One least-squares problem over three phases of every run, solved with :func:`sci
 - steady advance: ``f = f_c + (C_p + b_p·v)·L``;
 - retraction: ``f = −(C_n + b_n·|v|)·L``, with ``L = depth − x0ᵢ`` the shaft length in tissue,
 
-sharing one contact depth ``x0ᵢ`` and one force offset per run (nuisance parameters: the offset absorbs the error
-of the zero taken before motion; a threshold-detected contact is late by threshold / stiffness, and the shaft length
-of every phase depends on the contact depth).  Fitting the phases jointly carries the uncertainty of
-``x0ᵢ`` into the friction terms; fitted one after the other, the friction intervals come out too narrow.  Each phase's
-residuals are weighted by its own noise level (a first unweighted pass measures it).
+sharing one contact depth ``x0ᵢ`` and force offsets per run (nuisance parameters: one offset absorbs the error of
+the zero taken before motion, another the offset left during retraction; a threshold-detected contact is late by
+threshold / stiffness, and the shaft length of every phase depends on the contact depth).  Fitting the phases
+jointly carries the uncertainty of ``x0ᵢ`` into the friction terms; fitted one after the other, the friction
+intervals come out too narrow.  Each phase's residuals are weighted by its own noise level (a first unweighted pass
+measures it).
 
 The puncture threshold is the stiffness force at each run's puncture peak, averaged over runs.  Velocity terms are
 fitted only when the runs span more than one speed (with one speed they are not identifiable and are fixed at 0).
@@ -24,7 +25,7 @@ AR(1) approximation, applied as a weight).  For white noise ρ ≈ 0 and nothing
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import optimize, stats
@@ -47,6 +48,7 @@ class Estimate:
     ci_low: float
     ci_high: float
     fitted: bool = True  # False when fixed (not identifiable from these runs)
+    method: str = "jacobian"  # where the interval comes from: jacobian | jackknife | between-run | fixed
 
     def contains(self, x: float) -> bool:
         return self.ci_low <= x <= self.ci_high
@@ -67,7 +69,7 @@ class OkamuraFit:
     def table(self) -> list[dict[str, object]]:
         """Rows ``name, value, stderr, ci_low, ci_high, unit, fitted`` for printing and reports."""
         return [{"name": k, "value": e.value, "stderr": e.stderr, "ci_low": e.ci_low, "ci_high": e.ci_high,
-                 "unit": UNITS.get(k, ""), "fitted": e.fitted} for k, e in self.estimates.items()]
+                 "unit": UNITS.get(k, ""), "fitted": e.fitted, "ci": e.method} for k, e in self.estimates.items()]
 
 
 @dataclass(frozen=True)
@@ -94,7 +96,7 @@ def _estimate(value: float, se: float, dof: float) -> Estimate:
 
 
 def _fixed(value: float = 0.0) -> Estimate:
-    return Estimate(value, 0.0, value, value, fitted=False)
+    return Estimate(value, 0.0, value, value, fitted=False, method="fixed")
 
 
 def _contact_window(d: _RunData, lead_mm: float) -> np.ndarray:
@@ -150,8 +152,13 @@ class _Problem:
             model = g(p, "cutting_force_n") + (g(p, "friction_n_per_mm") + g(p, "damping_n_s_per_mm2") * b.speed) * x
         else:
             model = -(g(p, "retract_friction_n_per_mm") + g(p, "retract_damping_n_s_per_mm2") * b.speed) * x
-        offset = p[self.n_shared + self.n_runs + b.run]
-        return b.weight * (model + offset - b.force)
+        return b.weight * (model + p[self._offset_col(b)] - b.force)
+
+    def _offset_col(self, b: _Block) -> int:
+        # Retraction has its own offset: after an insertion the force does not return to the zero taken before it
+        # (the liver runs rest at -0.1 to -0.3 N once withdrawn), and one shared offset would bias the cutting force.
+        k = 2 if b.stage == "retraction" else 1
+        return self.n_shared + k * self.n_runs + b.run
 
     def residual(self, p: np.ndarray) -> np.ndarray:
         return np.concatenate([self.block_residual(p, b) for b in self.blocks])
@@ -183,7 +190,7 @@ class _Problem:
             put("retract_damping_n_s_per_mm2", -b.speed * x)
             slope = -(g(p, "retract_friction_n_per_mm") + g(p, "retract_damping_n_s_per_mm2") * b.speed)
         jac[:, x0_col] = -slope * inside
-        jac[:, self.n_shared + self.n_runs + b.run] = 1.0
+        jac[:, self._offset_col(b)] = 1.0
         return b.weight * jac
 
     def jacobian(self, p: np.ndarray) -> np.ndarray:
@@ -191,26 +198,37 @@ class _Problem:
         return np.vstack([self._block_jacobian(p, b) for b in self.blocks])
 
 
+#: Each phase of each run enters the fit with at most this many samples (evenly thinned).  1 kHz data carries far
+#: more samples than information (neighbours are strongly correlated); the AR(1) correction accounts for what is kept.
+MAX_BLOCK_SAMPLES = 1500
+
+
+def _thin(idx: np.ndarray) -> np.ndarray:
+    step = -(-idx.size // MAX_BLOCK_SAMPLES)  # ceiling division
+    return idx[::step] if step > 1 else idx
+
+
 def _blocks(data: list[_RunData], lead_mm: float) -> list[_Block]:
     out: list[_Block] = []
     for i, d in enumerate(data):
         tr = d.trace
-        w = _contact_window(d, lead_mm)
-        out.append(_Block("contact", i, tr.depth_mm[w], np.abs(tr.velocity_mm_s[w]), d.force[w]))
+        speed = np.abs(tr.velocity_mm_s)
+        w = _thin(_contact_window(d, lead_mm))
+        out.append(_Block("contact", i, tr.depth_mm[w], speed[w], d.force[w]))
         if d.seg.first_puncture is None:
             continue
-        m = d.seg.mask(Phase.ADVANCE)
-        if m.sum() > 10:
-            out.append(_Block("advance", i, tr.depth_mm[m], np.abs(tr.velocity_mm_s[m]), d.force[m]))
-        m = d.seg.mask(Phase.RETRACTION) & (tr.depth_mm > d.seg.contact_depth_mm - lead_mm)
-        if m.sum() > 10:
-            out.append(_Block("retraction", i, tr.depth_mm[m], np.abs(tr.velocity_mm_s[m]), d.force[m]))
+        m = _thin(np.flatnonzero(d.seg.mask(Phase.ADVANCE)))
+        if m.size > 10:
+            out.append(_Block("advance", i, tr.depth_mm[m], speed[m], d.force[m]))
+        m = _thin(np.flatnonzero(d.seg.mask(Phase.RETRACTION) & (tr.depth_mm > d.seg.contact_depth_mm - lead_mm)))
+        if m.size > 10:
+            out.append(_Block("retraction", i, tr.depth_mm[m], speed[m], d.force[m]))
     return out
 
 
 def _initial(problem: _Problem, data: list[_RunData]) -> np.ndarray:
     """A start near the optimum from linear fits with the detected contact depths."""
-    p = np.zeros(problem.n_shared + 2 * problem.n_runs)
+    p = np.zeros(problem.n_shared + 3 * problem.n_runs)
     p[problem.n_shared:problem.n_shared + problem.n_runs] = [d.seg.contact_depth_mm for d in data]
     for stage, cols, names in (("contact", lambda x, v: [x, x * x], ("a1_n_per_mm", "a2_n_per_mm2")),
                                ("advance", lambda x, v: [np.ones_like(x), x], ("cutting_force_n",
@@ -256,13 +274,61 @@ def _reweight(problem: _Problem, p: np.ndarray) -> dict[str, float]:
 
 
 def fit_okamura(traces: Sequence[NeedleTrace], options: SegmentOptions | None = None,
-                segmentations: Sequence[Segmentation] | None = None, lead_mm: float = 10.0) -> OkamuraFit:
+                segmentations: Sequence[Segmentation] | None = None, lead_mm: float = 10.0,
+                jackknife: bool = True) -> OkamuraFit:
     """Fit the Okamura-type structure jointly to ``traces``.
 
     :param segmentations: precomputed segmentations (same order); computed with ``options`` when omitted.
     :param lead_mm: approach travel before the detected contact included in the contact phase.
+    :param jackknife: with three runs or more, also refit leaving out one run at a time and widen every interval
+        to the jackknife's where that is wider.  The Jacobian interval covers measurement noise within runs; real
+        tissue varies from run to run (the liver insertions do, by far more than their noise), and only a
+        between-run estimate covers that.
     :raises RigError: when no run has a puncture, or there is too little data.
     """
+    fit = _fit(traces, options, segmentations, lead_mm)
+    if not jackknife or len(traces) < 3:
+        return fit
+    return _widen_by_jackknife(fit, traces, options, segmentations, lead_mm)
+
+
+def _widen_by_jackknife(fit: OkamuraFit, traces: Sequence[NeedleTrace], options: SegmentOptions | None,
+                        segmentations: Sequence[Segmentation] | None, lead_mm: float) -> OkamuraFit:
+    segs = list(segmentations) if segmentations is not None else [segment(t, options) for t in traces]
+    n = len(traces)
+    samples: dict[str, list[float]] = {k: [] for k, e in fit.estimates.items() if e.fitted}
+    for i in range(n):
+        keep = [j for j in range(n) if j != i]
+        try:
+            sub = _fit([traces[j] for j in keep], options, [segs[j] for j in keep], lead_mm)
+        except RigError:
+            return fit  # a run the fit cannot do without (e.g. the only puncture): keep the Jacobian intervals
+        for k in samples:
+            e = sub.estimates[k]
+            if e.fitted:
+                samples[k].append(e.value)
+    widened = dict(fit.estimates)
+    changed = []
+    for k, vals in samples.items():
+        if len(vals) != n:
+            continue
+        v = np.asarray(vals)
+        se = float(np.sqrt((n - 1) / n * np.sum((v - v.mean()) ** 2)))
+        e = fit.estimates[k]
+        if se > e.stderr:
+            t = float(stats.t.ppf(0.975, n - 1))
+            widened[k] = Estimate(e.value, se, e.value - t * se, e.value + t * se, method="jackknife")
+            changed.append(k)
+    notes = list(fit.notes)
+    if changed:
+        notes.append(f"leave-one-run-out jackknife intervals (wider than the Jacobian's: the runs differ by more "
+                     f"than their noise) for: {', '.join(changed)}")
+    return OkamuraFit(fit.params, widened, fit.runs, fit.contact_depths_mm, fit.residual_rms_n, fit.n_samples,
+                      tuple(notes))
+
+
+def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
+         segmentations: Sequence[Segmentation] | None, lead_mm: float) -> OkamuraFit:
     if not traces:
         raise RigError("fit: no runs given")
     segs = list(segmentations) if segmentations is not None else [segment(t, options) for t in traces]
@@ -289,8 +355,8 @@ def fit_okamura(traces: Sequence[NeedleTrace], options: SegmentOptions | None = 
     detected = np.array([d.seg.contact_depth_mm for d in data])
     floor = np.array([b.depth[0] for b in blocks if b.stage == "contact"])
     free = np.full(len(data), np.inf)
-    lo = np.concatenate([np.full(k, -np.inf), floor, -free])
-    hi = np.concatenate([np.full(k, np.inf), detected + 0.05 * lead_mm, free])
+    lo = np.concatenate([np.full(k, -np.inf), floor, -free, -free])
+    hi = np.concatenate([np.full(k, np.inf), detected + 0.05 * lead_mm, free, free])
     p = _solve(problem, _initial(problem, data), (lo, hi))
     _reweight(problem, p)
     p = _solve(problem, p, (lo, hi))
@@ -359,10 +425,11 @@ def _puncture(data: list[_RunData], problem: _Problem, p: np.ndarray, cov: np.nd
     if n_p >= 2:
         se_fp = float(np.sqrt(np.var(fp_vals, ddof=1) / n_p + np.mean(fp_var) / n_p))
         se_xp = float(np.std(xp_vals, ddof=1) / np.sqrt(n_p))
-        return {"puncture_force_n": _estimate(fp, se_fp, n_p - 1.0),
-                "puncture_depth_mm": _estimate(xp_mean, se_xp, n_p - 1.0)}
+        est_fp, est_xp = _estimate(fp, se_fp, n_p - 1.0), _estimate(xp_mean, se_xp, n_p - 1.0)
+        return {"puncture_force_n": replace(est_fp, method="between-run"),
+                "puncture_depth_mm": replace(est_xp, method="between-run")}
     notes.append("one punctured run: the puncture threshold's interval covers the fit's uncertainty only, "
                  "not run-to-run variation")
     nan = float("nan")
     return {"puncture_force_n": _estimate(fp, float(np.sqrt(fp_var[0])), dof),
-            "puncture_depth_mm": Estimate(xp_mean, nan, nan, nan)}
+            "puncture_depth_mm": Estimate(xp_mean, nan, nan, nan, fitted=False, method="none")}

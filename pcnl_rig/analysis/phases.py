@@ -47,6 +47,10 @@ class SegmentOptions:
     smooth_s: float = 0.01
     #: Motion counts as advancing/retracting above this fraction of the median advance speed.
     motion_fraction: float = 0.3
+    #: Also count a *knee* as the first puncture: the loading slope falling below this fraction of itself within
+    #: ``knee_window_mm`` (None: drops only).  Some tissue (the liver insertions) gives way without a drop.
+    knee_ratio: float | None = None
+    knee_window_mm: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -134,6 +138,45 @@ def find_punctures(force: np.ndarray, depth: np.ndarray, t: np.ndarray, start: i
     return events
 
 
+def find_knee(trace: NeedleTrace, force: np.ndarray, start: int, stop: int, ratio: float,
+               window_mm: float) -> PunctureEvent | None:
+    """The first point after ``start`` where the force–depth slope over the next ``window_mm`` falls below ``ratio``
+    times the slope over the previous ``window_mm`` (a puncture without a drop), or None."""
+    d, f = trace.depth_mm[start:stop], force[start:stop]
+    if d.size < 10 or np.ptp(d) < 3 * window_mm:
+        return None
+    step = window_mm / 10.0
+    edges = np.arange(d.min(), d.max() + step, step)
+    which = np.digitize(d, edges) - 1
+    counts = np.bincount(which, minlength=edges.size)
+    sums = np.bincount(which, weights=f, minlength=edges.size)
+    ok = counts > 0
+    x = (edges + 0.5 * step)[ok]
+    y = sums[ok] / counts[ok]
+    k = 10  # bins per window
+    if x.size < 2 * k + 1:
+        return None
+    before = np.full(x.size, np.nan)
+    after = np.full(x.size, np.nan)
+    for i in range(k, x.size - k):
+        before[i] = np.polyfit(x[i - k:i + 1], y[i - k:i + 1], 1)[0]
+        after[i] = np.polyfit(x[i:i + k + 1], y[i:i + k + 1], 1)[0]
+    with np.errstate(invalid="ignore"):
+        cond = (before > 0) & (after < ratio * before)
+    hits = np.flatnonzero(cond)
+    if hits.size == 0:
+        return None
+    # Within the first stretch that qualifies, the sharpest bend.
+    first = hits[0]
+    end = first
+    while end + 1 < x.size and cond[end + 1]:
+        end += 1
+    best = first + int(np.nanargmax((before - after)[first:end + 1]))
+    idx = start + int(np.argmin(np.abs(d - x[best])))
+    return PunctureEvent(index=idx, t_s=float(trace.t_s[idx]), depth_mm=float(trace.depth_mm[idx]),
+                         force_n=float(force[idx]), drop_n=0.0, trough_index=idx + 1)
+
+
 def _refine_peak(event: PunctureEvent, trace: NeedleTrace, smooth_n: int) -> PunctureEvent:
     """Move a peak found on the smoothed force to the sample before the steepest raw fall near it.
 
@@ -196,6 +239,10 @@ def segment(trace: NeedleTrace, options: SegmentOptions | None = None) -> Segmen
              find_punctures(f, trace.depth_mm, trace.t_s, contact, end + 1, drop, window)]
     # The force also falls when the arm decelerates at the end of the stroke; that is not a puncture.
     punctures = [p for p in found if v[p.trough_index] >= 0.8 * speed]
+    if opt.knee_ratio is not None:
+        knee = find_knee(trace, f, contact, end + 1, opt.knee_ratio, opt.knee_window_mm)
+        if knee is not None and (not punctures or knee.index < punctures[0].index):
+            punctures.insert(0, knee)
 
     labels = np.full(n, str(Phase.DWELL), dtype=object)
     labels[:contact] = str(Phase.APPROACH)

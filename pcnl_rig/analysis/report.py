@@ -74,7 +74,7 @@ SUMMARY_COLUMNS = (
 )
 
 FIT_COLUMNS = (("name", "parameter"), ("value", "estimate"), ("ci_low", "95 % CI low"), ("ci_high", "95 % CI high"),
-               ("stderr", "std. error"), ("unit", "unit"), ("fitted", "fitted"))
+               ("stderr", "std. error"), ("unit", "unit"), ("fitted", "fitted"), ("ci", "interval from"))
 
 
 def _metadata_html(c: TrialComparison) -> str:

@@ -10,7 +10,7 @@ _HOLDOUT_COLUMNS = (("trial", "held-out run"), ("measured_peak_force_n", "peak m
                     ("rmse_insertion_n", "RMSE ins N"), ("rmse_retraction_n", "RMSE retr N"),
                     ("correlation", "r"))
 _FIT_COLUMNS = (("name", "parameter"), ("value", "estimate"), ("ci_low", "95% CI low"), ("ci_high", "95% CI high"),
-                ("unit", "unit"), ("fitted", "fitted"))
+                ("unit", "unit"), ("fitted", "fitted"), ("ci", "interval"))
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
