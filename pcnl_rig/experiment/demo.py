@@ -35,12 +35,16 @@ DEMO_PROTOCOL = PROTOCOLS_DIR / "thesis-depth-series.toml"
 #: limits and the control program's RTDE watchdog; a lab run keeps the rig file's and the protocol's values.
 IN_PROCESS_STALE_S = 1.0
 IN_PROCESS_WATCHDOG_HZ = 2.0
+IN_PROCESS_STALE_CYCLES = 125
 SIM_LIMITS = LimitsConfig(force_stale_s=IN_PROCESS_STALE_S)
 
 
 def in_process_rig(rig: RigConfig) -> RigConfig:
-    """The simulated rig's configuration with the watchdog relaxed for doubles sharing the runner's process."""
-    return rig.model_copy(update={"robot": rig.robot.model_copy(update={"watchdog_min_hz": IN_PROCESS_WATCHDOG_HZ})})
+    """The simulated rig's configuration with the watchdog and the stale-stream rule relaxed for doubles sharing the
+    runner's process."""
+    robot = rig.robot.model_copy(update={"watchdog_min_hz": IN_PROCESS_WATCHDOG_HZ,
+                                         "stale_cycles": IN_PROCESS_STALE_CYCLES})
+    return rig.model_copy(update={"robot": robot})
 
 
 def in_process_protocol(protocol: Protocol) -> Protocol:

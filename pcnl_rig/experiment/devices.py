@@ -91,6 +91,9 @@ def connect_rig(config: RigConfig) -> Iterator[Rig]:
         }
         rig = Rig(config, UR5Port(ur5), FT300Port(ft300), identity)
         ft300.on_stall(lambda ev: _on_stall(rig, ev))
+        # The rig file's stale_cycles defines a stale robot stream; a stale stream (or a lost link) trips the run at
+        # once, rather than waiting for the protocol's robot_stale_s.
+        ur5.on_stale(lambda stale: _on_robot_stale(rig, config, stale))
         yield rig
 
 
@@ -106,6 +109,14 @@ def _on_stall(rig: Rig, event: Any) -> None:
     # The safety monitor's own stale-force limit (the protocol's) decides the trip; a stall report is only logged.
     if event.stalled:
         log.warning("FT300 stream stalled: %s", event.reason)
+
+
+def _on_robot_stale(rig: Rig, config: RigConfig, stale: bool) -> None:
+    if stale:
+        cycles = config.robot.stale_cycles
+        rig.report_fault("stale_robot", f"robot state stream stale: no RTDE package for {cycles} cycles "
+                                        f"({cycles / config.robot.rtde_frequency_hz * 1000:.0f} ms) from "
+                                        f"{config.robot.host}:{config.robot.rtde_port}")
 
 
 def _stop_quietly(ur5: Any) -> None:

@@ -1,0 +1,240 @@
+"""End to end over the real doubles (SimRig: UR controller on local TCP sockets, FT300 on a pseudo-terminal), through
+the production UR5 and FT300 drivers: a full series, and every fault ending with the arm stopped, a run_stop naming
+the cause, and nothing recorded lost.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from conftest import TEST_LIMITS
+
+from pcnl_rig.experiment.devices import connect_rig
+from pcnl_rig.experiment.index import read_index
+from pcnl_rig.experiment.plan import build_plan
+from pcnl_rig.experiment.protocol import Protocol
+from pcnl_rig.experiment.runner import Runner, SeriesResult
+from pcnl_rig.model.presets import preset
+from pcnl_rig.recording.loader import load_run
+from pcnl_rig.records import RobotState
+from pcnl_rig.sim_doubles.simrig import SimRig
+from pcnl_rig.sim_doubles.world import GelScene
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _sim(protocol: Protocol, params: object = "gel10", seed: int = 3) -> SimRig:
+    scene = GelScene.from_sites([s.surface for s in protocol.sites])
+    return SimRig(scene, params=params, seed=seed, limits=TEST_LIMITS)
+
+
+def _relaxed(sim: SimRig, stale_cycles: int) -> Any:
+    # Doubles, drivers and runner share one process here: relax the control program's RTDE watchdog and the stale
+    # rule as the demo does (a busy 2-core machine can hold one process's threads back for a few hundred ms).
+    rig = sim.rig
+    robot = rig.robot.model_copy(update={"watchdog_min_hz": 2.0, "stale_cycles": stale_cycles})
+    return rig.model_copy(update={"robot": robot})
+
+
+def _runner(sim: SimRig, protocol: Protocol, out: Path, stale_cycles: int = 100, **kw: Any) -> Runner:
+    rig = _relaxed(sim, stale_cycles)
+    plan = build_plan(protocol, rig, start=sim.home_pose())
+    return Runner(lambda: connect_rig(rig), plan, out, {"operator": "e2e", "protocol_bytes": b"# p"}, config=rig,
+                  **kw)
+
+
+def _when(runner: Runner, cond: Callable[[RobotState], bool], action: Callable[[], None]) -> None:
+    """Run ``action`` once, from the robot's state stream, the first time ``cond(state)`` holds during the run."""
+    fired = threading.Event()
+    original = runner._on_state
+
+    def hook(state: RobotState) -> None:
+        original(state)
+        if not fired.is_set() and cond(state):
+            fired.set()
+            threading.Thread(target=action, daemon=True).start()
+
+    runner._on_state = hook  # type: ignore[method-assign]
+
+
+def _depth_over(runner: Runner, mm: float) -> Callable[[RobotState], bool]:
+    return lambda s: runner._trial is not None and runner.monitor.last_depth_mm > mm
+
+
+def _assert_files_complete(result: SeriesResult) -> None:
+    """Every file has its run_stop and loads without recovery; the index has a row per trial run."""
+    series = load_run(result.series_path)
+    assert not series.crashed and series.status == result.status
+    rows = read_index(result.index_path)
+    assert [int(r["trial"]) for r in rows] == [t.trial.index for t in result.trials]
+    for t, row in zip(result.trials, rows, strict=True):
+        run = load_run(t.path)
+        assert not run.crashed
+        assert run.status == t.status == row["status"]
+        assert run.metadata["run_stop"]["dropped_total"] == 0  # nothing recorded was lost
+        assert "rig.toml" in run.attachments and "protocol.toml" in run.attachments
+
+
+def _arm_at_rest(sim: SimRig) -> None:
+    speed = float(np.linalg.norm(np.asarray(sim.ur.tcp_speed[:3])))
+    assert speed < 1e-4, f"the arm is still moving at {speed * 1000:.2f} mm/s"
+
+
+def test_full_series_succeeds_and_every_file_loads(tmp_path: Path, make_protocol: Callable[..., Protocol]) -> None:
+    protocol = make_protocol()
+    with _sim(protocol) as sim:
+        result = _runner(sim, protocol, tmp_path / "s").run()
+        _arm_at_rest(sim)
+    assert result.status == "success", result.reason
+    _assert_files_complete(result)
+    for t in result.trials:
+        run = load_run(t.path)
+        needle = run["/needle"]
+        assert needle["depth_mm"].max() == pytest.approx(t.trial.depth_mm, abs=1.0)
+        assert len(run["/ft300/wrench"]) > 50 and len(run["/ur/state"]) > 50
+        assert run.metadata["run_start"]["operator"] == "e2e"
+        assert run.metadata["run_start"]["devices"]["ft300"]["serial_number"]
+        # Resistance to insertion: the mean axial force in the gel is positive (sign convention end to end).
+        assert needle[needle["depth_mm"] > 3.0]["axial_force_n"].mean() > 0.1
+
+
+def _stiff_gel() -> Any:
+    """Gel with 30× the shaft friction: tens of newtons within 20 mm, to cross a force limit for real."""
+    p = preset("gel10")
+    layers = [layer.model_copy(update={"friction_coulomb_pos_n_m": layer.friction_coulomb_pos_n_m * 30,
+                                       "friction_static_pos_n_m": layer.friction_static_pos_n_m * 30})
+              for layer in p.tissue.layers]
+    return p.model_copy(update={"tissue": p.tissue.model_copy(update={"layers": layers})})
+
+
+def test_force_over_limit_stops_arm_retracts_and_records_trip(tmp_path: Path,
+                                                              make_protocol: Callable[..., Protocol]) -> None:
+    protocol = make_protocol(lambda d: d["limits"].update(max_force_n=4.0))
+    with _sim(protocol, params=_stiff_gel()) as sim:
+        runner = _runner(sim, protocol, tmp_path / "s")
+        result = runner.run()
+        _arm_at_rest(sim)
+    assert result.status == "fail" and "force" in result.reason
+    first = result.trials[0]
+    assert first.trip is not None and first.trip.monitor == "force"
+    assert first.trip.value > 4.0
+    assert first.retracted  # the needle came back out to the travel height
+    assert first.trip.stop_latency_ms < 100.0  # a bound against hangs; the figure itself is benchmarks/safety.py's
+    _assert_files_complete(result)
+    run = load_run(first.path)
+    assert "force" in str(run.metadata["run_stop"]["reason"])
+    trips = run["/experiment/events"]
+    assert "safety_trip" in set(trips["kind"])
+    # Nothing moved deeper than a millimetre past the trip.
+    assert run["/needle"]["depth_mm"].max() < first.trip.depth_at_trip_mm + 1.0
+
+
+def test_ft300_stream_stall_trips_and_leaves_needle(tmp_path: Path, make_protocol: Callable[..., Protocol]) -> None:
+    protocol = make_protocol(lambda d: d["insertion"].update(dwell_s=4.0))
+    with _sim(protocol) as sim:
+        runner = _runner(sim, protocol, tmp_path / "s")
+        _when(runner, _depth_over(runner, 9.5), lambda: sim.ft300.set_faults(stall=True))
+        result = runner.run()
+        _arm_at_rest(sim)
+    first = result.trials[0]
+    assert first.trip is not None and first.trip.monitor == "stale_force", result.reason
+    assert not first.retracted
+    assert result.status == "fail" and "stale_force" in result.reason
+    _assert_files_complete(result)
+
+
+def test_rtde_drop_stops_and_records(tmp_path: Path, make_protocol: Callable[..., Protocol]) -> None:
+    protocol = make_protocol(lambda d: d["series"].update(depths_mm=[40.0]))
+    with _sim(protocol) as sim:
+        # The rig file's default rule: no package for 10 cycles (80 ms) is a stale stream.
+        runner = _runner(sim, protocol, tmp_path / "s", stale_cycles=10)
+        _when(runner, _depth_over(runner, 5.0), sim.ur.drop_connections)
+        try:
+            result = runner.run()
+        except Exception as err:  # a lost link may surface as the driver's error: it must still be recorded
+            result = None
+            error: Exception | None = err
+        else:
+            error = None
+        _arm_at_rest(sim)
+    out = tmp_path / "s"
+    series = load_run(out / "series.mcap")
+    assert series.status == "fail"
+    trial = load_run(next(out.glob("trial_001_*.mcap")))
+    assert trial.status == "fail"
+    reason = str(trial.metadata["run_stop"]["reason"])
+    assert any(word in reason for word in ("stale_robot", "program_stopped", "RTDE", "Connection")), reason
+    if result is not None:
+        assert result.trials[0].status == "fail"
+    else:
+        assert error is not None
+
+
+def test_protective_stop_ends_series_without_retract(tmp_path: Path, make_protocol: Callable[..., Protocol]) -> None:
+    protocol = make_protocol()
+    with _sim(protocol) as sim:
+        runner = _runner(sim, protocol, tmp_path / "s")
+        _when(runner, _depth_over(runner, 5.0), sim.ur.inject_protective_stop)
+        result = runner.run()
+        _arm_at_rest(sim)
+    first = result.trials[0]
+    assert first.trip is not None and first.trip.monitor == "protective_stop"
+    assert not first.retracted
+    assert len(result.trials) == 1 and "protective" in result.reason
+    _assert_files_complete(result)
+
+
+@pytest.mark.skipif(threading.current_thread() is not threading.main_thread(), reason="SIGINT needs the main thread")
+def test_ctrl_c_twice_stops_motion_then_closes_files(tmp_path: Path,
+                                                     make_protocol: Callable[..., Protocol]) -> None:
+    protocol = make_protocol(lambda d: d["series"].update(depths_mm=[40.0]))
+    with _sim(protocol) as sim:
+        runner = _runner(sim, protocol, tmp_path / "s")
+
+        def two_sigints() -> None:
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGINT)
+
+        _when(runner, _depth_over(runner, 10.0), two_sigints)
+        result = runner.run()
+        _arm_at_rest(sim)
+        depth_now = runner.monitor.last_depth_mm
+    assert result.status == "abort" and "Ctrl-C" in result.reason
+    assert runner.monitor.interrupt_stop_ns > 0
+    assert depth_now < 20.0  # stopped near 10 mm, well short of the 40 mm target
+    assert result.trials[0].status == "abort"
+    _assert_files_complete(result)
+
+
+def test_exception_inside_runner_stops_arm_and_records(tmp_path: Path, make_protocol: Callable[..., Protocol],
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    protocol = make_protocol(lambda d: d["series"].update(depths_mm=[40.0]))
+    with _sim(protocol) as sim:
+        runner = _runner(sim, protocol, tmp_path / "s")
+        original = runner._show
+        state = {"deep": False}
+        _when(runner, _depth_over(runner, 10.0), lambda: state.update(deep=True))
+
+        def broken() -> None:
+            if state["deep"]:
+                raise RuntimeError("injected bug in the runner's display")
+            original()
+
+        monkeypatch.setattr(runner, "_show", broken)
+        with pytest.raises(RuntimeError, match="injected bug"):
+            runner.run()
+        _arm_at_rest(sim)
+        depth_now = runner.monitor.last_depth_mm
+    assert depth_now < 25.0
+    out = tmp_path / "s"
+    trial = load_run(next(out.glob("trial_001_*.mcap")))
+    assert trial.status == "fail" and "injected bug" in str(trial.metadata["run_stop"]["reason"])
+    assert load_run(out / "series.mcap").status == "fail"
+    assert read_index(out / "index.csv")[0]["status"] == "fail"
