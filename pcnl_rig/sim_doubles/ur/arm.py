@@ -88,6 +88,7 @@ class SimArm:
         self._pending_modes: list[tuple[float, RobotMode]] = []
         self.force_n = 0.0
         self._q_old: tuple[float, ...] | None = None
+        self._pose: Pose | None = None
 
     # --- what the outputs report -------------------------------------------------------------------------------
 
@@ -116,9 +117,12 @@ class SimArm:
 
     @property
     def pose(self) -> Pose:
-        rv = fast_rotvec(self.rot)
-        return Pose(float(self.pos[0]), float(self.pos[1]), float(self.pos[2]),
-                    float(rv[0]), float(rv[1]), float(rv[2]))
+        # Cached between motion steps: converting the rotation costs more than everything else in an idle cycle.
+        if self._pose is None:
+            rv = fast_rotvec(self.rot)
+            self._pose = Pose(float(self.pos[0]), float(self.pos[1]), float(self.pos[2]),
+                              float(rv[0]), float(rv[1]), float(rv[2]))
+        return self._pose
 
     @property
     def moving(self) -> bool:
@@ -281,6 +285,7 @@ class SimArm:
         prev_pos = self.pos
         self.pos = s.position
         self.rot = s.rotation
+        self._pose = None
         if s.q is not None:
             self.q = s.q
         else:
