@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"ur": d.endpoints()}), flush=True)
         stop.wait(args.seconds if args.seconds > 0 else None)
         late = d.send_lateness_ns() / 1e6
-        report = {"cycles": d.cycles, "overruns": d.overruns}
+        report: dict[str, float] = {"cycles": d.cycles, "overruns": d.overruns}
         if late.size:
             report.update({"lateness_ms_p50": float(np.percentile(late, 50)),
                            "lateness_ms_p99": float(np.percentile(late, 99)), "lateness_ms_max": float(late.max())})
