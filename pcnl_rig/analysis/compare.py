@@ -150,8 +150,10 @@ def compare_trace(trace: NeedleTrace, predictor: Predictor, options: SegmentOpti
     seg = segment(trace, opt)
     pred = np.asarray(predictor(trace, seg), dtype=float)
     window = max(2, round(opt.puncture_window_mm / max(seg.speed_mm_s / trace.sample_rate_hz, 1e-9)))
-    pred_punct = find_punctures(_ffill(pred), trace.depth_mm, trace.t_s, seg.contact_index,
-                                seg.insertion_end_index + 1, opt.puncture_drop_n, window)
+    found = find_punctures(_ffill(pred), trace.depth_mm, trace.t_s, seg.contact_index,
+                           seg.insertion_end_index + 1, opt.puncture_drop_n, window)
+    # As for the measurement: a fall while the arm decelerates at the end of the stroke is no puncture.
+    pred_punct = [p for p in found if trace.velocity_mm_s[p.trough_index] >= 0.8 * seg.speed_mm_s]
     measured = force_figures(trace, seg, trace.force_n, seg.punctures, seg.contact_depth_mm)
     predicted = force_figures(trace, seg, pred, pred_punct, seg.contact_depth_mm)
     scored = seg.insertion_mask | seg.mask(Phase.RETRACTION)

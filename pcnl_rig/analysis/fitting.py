@@ -367,8 +367,13 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
     if n <= m:
         raise RigError(f"fit: {n} samples for {m} parameters; need more data")
     s2 = float(np.dot(r, r)) / (n - m)
+    # A nuisance no sample depends on (the retraction offset of a run without a usable retraction) has a zero
+    # column; leave it out of the inversion rather than call the whole fit unidentifiable.
+    active = np.flatnonzero(np.any(jac != 0.0, axis=0))
+    cov = np.zeros((m, m))
     try:
-        cov = np.linalg.inv(jac.T @ jac) * s2
+        sub = jac[:, active]
+        cov[np.ix_(active, active)] = np.linalg.inv(sub.T @ sub) * s2
     except np.linalg.LinAlgError as err:
         raise RigError("fit: parameters are not identifiable from these runs (singular Jacobian)") from err
     n_eff = float(sum((b.weight * rms_val) ** 2 * b.depth.size for b in problem.blocks

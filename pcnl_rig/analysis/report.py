@@ -127,10 +127,12 @@ def write_report(comparisons: Sequence[TrialComparison], out_dir: str | Path, *,
     all_trials = list(comparisons) + [h for h in (holdout or []) if h not in comparisons]
     if not all_trials:
         raise RigError("nothing to report: no comparisons given")
-    parts.append(f"<h2>Summary ({len(comparisons)} trial(s))</h2>")
     if comparisons:
+        parts.append(f"<h2>Summary ({len(comparisons)} trial(s))</h2>")
         parts.append(_table([c.summary() for c in comparisons], SUMMARY_COLUMNS, "summary"))
         parts.append(_summary_stats(comparisons))
+    else:
+        parts.append("<h2>Per-trial summary</h2>")
     series_png = save_png(series_figure(all_trials), out / "series.png")
     parts.append(_img(series_png, "per-trial summary: peak force against speed and depth, RMSE per trial"))
     for c in all_trials:
