@@ -83,3 +83,16 @@ def test_fit_of_model_runs_gives_back_the_model_parameters() -> None:
     assert layer.friction_viscous_pos_n_s_m2 == pytest.approx(ref.friction_viscous_pos_n_s_m2, rel=0.05)
     assert layer.contact_stiffness / layer.stiffness == pytest.approx(ref.contact_stiffness / ref.stiffness)
     assert np.isclose(layer.thickness_m, max(ref.thickness_m, 0.055))
+
+
+def test_jackknife_widens_intervals_when_runs_differ() -> None:
+    # Five runs of one speed whose friction differs from run to run by far more than the noise can explain.
+    frictions = [0.008, 0.010, 0.012, 0.014, 0.016]
+    traces = [synthetic_trace(OkamuraParams(0.048, 0.0061, 2.5, 0.94, c, retract_friction_n_per_mm=0.012), 5.0,
+                              40.0, seed=i, name=f"h{i}", fs_hz=250.0) for i, c in enumerate(frictions)]
+    narrow = fit_okamura(traces, jackknife=False).estimates["friction_n_per_mm"]
+    wide = fit_okamura(traces).estimates["friction_n_per_mm"]
+    assert narrow.method == "jacobian" and wide.method == "jackknife"
+    assert wide.stderr > 5 * narrow.stderr
+    assert not narrow.contains(0.0125) or not narrow.contains(0.0115)  # too narrow to cover the spread
+    assert wide.ci_low < min(frictions[1:]) and wide.ci_high > max(frictions[:-1])
