@@ -265,3 +265,31 @@ def test_scheduled_faults_are_seeded_and_survivable() -> None:
     faults = URFaults(late_probability=0.05, late_max_cycles=3)
     with URControllerDouble(frequency_hz=500.0, faults=faults, seed=3) as d, make_ur5(d) as ur:
         assert ur.insert(0.01, 0.02, 0.5).completed
+
+
+def test_stop_falls_back_to_the_dashboard_when_rtde_is_down(double: URControllerDouble) -> None:
+    # A 1 Hz watchdog: if the arm stops sooner, it was the dashboard's stop, not the watchdog.
+    with make_ur5(double, watchdog_min_hz=1.0) as ur:
+        ur.insert(0.1, 0.02, 0.5, wait=False)
+        assert _wait_until(lambda: double.is_moving, 5)
+        ur.rtde.close()
+        ur.stop()
+        assert _wait_until(lambda: not double.is_moving, 5)
+        assert double.arm.last_stop_reason == "dashboard stop"
+
+
+def test_scheduled_faults_happen_at_their_time() -> None:
+    faults = URFaults(drop_connection_at_s=0.5, protective_stop_at_s=1.5)
+    with URControllerDouble(frequency_hz=500.0, faults=faults) as d, make_ur5(d) as ur:
+        assert _wait_until(lambda: ur.rtde.reconnects >= 1, 5)
+        assert _wait_until(lambda: ur.protective_stopped, 5)
+        assert d.arm.protective_stop_t == pytest.approx(1.5, abs=0.01)
+
+
+def test_emergency_stop_during_a_move_is_reported() -> None:
+    with URControllerDouble(frequency_hz=500.0) as d, make_ur5(d) as ur:
+        threading.Timer(0.3, d.inject_emergency_stop).start()
+        with pytest.raises(DeviceFault, match="emergency stop"):
+            ur.insert(0.05, 0.01, 0.5)
+        assert not d.is_moving
+        assert ur.latest_state is not None and ur.latest_state.emergency_stopped

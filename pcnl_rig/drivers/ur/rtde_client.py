@@ -206,7 +206,8 @@ class RTDEClient:
             with contextlib.suppress(OSError):
                 sock.close()
             raise
-        sock.settimeout(max(0.05, 2 * self._stale_ns / 1e9))
+        # A receive timeout of one stale period: the stale notice comes when the stream has been silent that long.
+        sock.settimeout(max(0.01, self._stale_ns / 1e9))
         self._sock = sock
         self._last_rx_ns = monotonic_ns()
         self._stale = False

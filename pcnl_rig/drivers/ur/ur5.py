@@ -363,14 +363,27 @@ class UR5:
         decel = decel_m_s2 if math.isfinite(decel_m_s2) and decel_m_s2 > 0 else DEFAULT_STOP_DECEL
         try:
             self._command(cp.CMD_STOP, [0.0] * 6 + [decel, 0.0])
-            return
         except RigError as err:
             log.error("UR at %s: stop over RTDE failed (%s); stopping through the dashboard", self.host, err)
+        else:
+            if not self.rtde.stale:
+                return
+            # Written, but the stream is silent: we cannot see the program take it.  Stop the program through the
+            # dashboard as well, on a thread of its own so this call still returns at once.
+            log.error("UR at %s: RTDE stream stale while stopping; also stopping through the dashboard", self.host)
+            threading.Thread(target=self._dashboard_stop_quietly, name="ur5-dashboard-stop", daemon=True).start()
+            return
         try:
             self.dashboard.stop()
         except RigError as err:
             raise RigConnectionError(f"UR at {self.host}: cannot stop the arm: RTDE and dashboard both failed "
                                      f"({err}); use the pendant's stop") from err
+
+    def _dashboard_stop_quietly(self) -> None:
+        try:
+            self.dashboard.stop()
+        except RigError as err:
+            log.error("UR at %s: dashboard stop failed too (%s); use the pendant's stop", self.host, err)
 
     def wait_motion_done(self, timeout: float, *, seq: int | None = None, what: str = "motion") -> RobotState:
         """Wait until the last (or the given) command has completed.

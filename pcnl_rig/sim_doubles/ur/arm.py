@@ -89,6 +89,8 @@ class SimArm:
         self.force_n = 0.0
         self._q_old: tuple[float, ...] | None = None
         self._pose: Pose | None = None
+        #: Why the last program was stopped from outside (watchdog, dashboard stop, protective stop, …).
+        self.last_stop_reason: str | None = None
 
     # --- what the outputs report -------------------------------------------------------------------------------
 
@@ -176,6 +178,7 @@ class SimArm:
         """Stop the running program: the watchdog goes with it and the arm decelerates."""
         if self.program is not None:
             self.say(f"Program {self.program.name} stopped: {why}", LEVEL_INFO)
+            self.last_stop_reason = why
         self.program = None
         self.paused = False
         self.watchdog = None

@@ -94,6 +94,7 @@ class URControllerDouble:
         self._pending_drop = threading.Event()
         self._pending_pstop = threading.Event()
         self._pending_estop = threading.Event()
+        self._fired: set[str] = set()
         self._lateness: list[int] = []
         self._lateness_lock = threading.Lock()
         self.cycles = 0
@@ -206,16 +207,16 @@ class URControllerDouble:
     # --- the control loop --------------------------------------------------------------------------------------
 
     def _scheduled_faults(self, t: float) -> None:
+        # Each scheduled fault fires once, on the first cycle at or after its time (even if the double skipped the
+        # exact cycle while it was descheduled).
         f = self.faults
-        dt = 1.0 / self.frequency_hz
-        if f.drop_connection_at_s is not None and f.drop_connection_at_s <= t < f.drop_connection_at_s + dt:
-            self.drop_connections()
-        if f.stall_at_s is not None and f.stall_at_s <= t < f.stall_at_s + dt:
-            self.stall_stream(f.stall_s)
-        if f.protective_stop_at_s is not None and f.protective_stop_at_s <= t < f.protective_stop_at_s + dt:
-            self._pending_pstop.set()
-        if f.emergency_stop_at_s is not None and f.emergency_stop_at_s <= t < f.emergency_stop_at_s + dt:
-            self._pending_estop.set()
+        for name, at, action in (("drop", f.drop_connection_at_s, self.drop_connections),
+                                 ("stall", f.stall_at_s, lambda: self.stall_stream(f.stall_s)),
+                                 ("pstop", f.protective_stop_at_s, self._pending_pstop.set),
+                                 ("estop", f.emergency_stop_at_s, self._pending_estop.set)):
+            if at is not None and t >= at and name not in self._fired:
+                self._fired.add(name)
+                action()
 
     def _values(self, arm: SimArm, cycle: int) -> dict[str, object]:
         pose = tuple(arm.pose.as_list())
