@@ -11,38 +11,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from pcnl_rig.analysis.cli_options import CSV_HELP, add_run_options  # noqa: F401  (re-exported)
 from pcnl_rig.analysis.csv_import import CsvMapping, load_any
 from pcnl_rig.analysis.phases import SegmentOptions
 from pcnl_rig.analysis.trace import NeedleTrace, RunLike, trace_from_run
 from pcnl_rig.errors import ConfigError
-
-#: Files whose names end like this are read as CSV; anything else as an MCAP recording.
-CSV_HELP = ("RUN is an .mcap recording or a CSV of time, displacement and force (.csv, .csv.gz); "
-            "choose CSV columns with --csv-columns and their units with --units.")
-
-
-def add_run_options(p: argparse.ArgumentParser) -> None:
-    """CSV mapping and segmentation options."""
-    g = p.add_argument_group("CSV import")
-    g.add_argument("--csv-columns", metavar="TIME,DISP,FORCE",
-                   help="CSV column names of time, displacement and force (default: time_s,displacement_mm,force_N)")
-    g.add_argument("--units", metavar="T,D,F",
-                   help="units of those columns (time s|ms|us|ns|min; displacement mm|m|cm|um|in; force "
-                        "N|mN|kN|lbf|gf; default: s,mm,N)")
-    g.add_argument("--force-sign", type=float, default=1.0, choices=(1.0, -1.0),
-                   help="-1 if the CSV's force is negative while inserting")
-    s = p.add_argument_group("segmentation")
-    s.add_argument("--contact-threshold", type=float, default=SegmentOptions.contact_threshold_n, metavar="N",
-                   help="force rise that counts as contact (default %(default)s N; at least 6 σ of the noise)")
-    s.add_argument("--puncture-drop", type=float, default=SegmentOptions.puncture_drop_n, metavar="N",
-                   help="force drop that counts as a puncture (default %(default)s N; at least 6 σ of the noise)")
-    s.add_argument("--puncture-window", type=float, default=SegmentOptions.puncture_window_mm, metavar="MM",
-                   help="the drop must happen within this much travel (default %(default)s mm)")
-    s.add_argument("--knee", type=float, default=None, metavar="RATIO",
-                   help="also take a knee as the first puncture: the loading slope falling below RATIO times itself "
-                        "(e.g. 0.25; for tissue that gives way without a force drop, like the liver data)")
-    s.add_argument("--knee-window", type=float, default=SegmentOptions.knee_window_mm, metavar="MM",
-                   help="travel over which the slopes around a knee are measured (default %(default)s mm)")
 
 
 def segment_options(args: argparse.Namespace) -> SegmentOptions:

@@ -16,7 +16,7 @@ _COLUMNS = (
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from pcnl_rig.analysis.cli_support import CSV_HELP, add_run_options
+    from pcnl_rig.analysis.cli_options import CSV_HELP, add_run_options
 
     p = sub.add_parser(
         "compare",

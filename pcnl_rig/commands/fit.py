@@ -14,7 +14,7 @@ _FIT_COLUMNS = (("name", "parameter"), ("value", "estimate"), ("ci_low", "95% CI
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from pcnl_rig.analysis.cli_support import CSV_HELP, add_run_options
+    from pcnl_rig.analysis.cli_options import CSV_HELP, add_run_options
 
     p = sub.add_parser(
         "fit", help="fit tissue parameters to measured runs",

@@ -79,3 +79,17 @@ def test_liver_fit_predicts_held_out_insertions(tmp_path: Path, capsys: pytest.C
         # Better than predicting no force at all, and the shape follows the measurement.
         assert row["rmse_n"] < 0.6 * float(np.sqrt(np.mean(measured**2)))
         assert row["correlation"] > 0.8
+
+
+def test_cli_defaults_match_the_segmentation_defaults() -> None:
+    import argparse
+
+    from pcnl_rig.analysis.cli_options import add_run_options
+    from pcnl_rig.analysis.phases import SegmentOptions
+
+    p = argparse.ArgumentParser()
+    add_run_options(p)
+    a = p.parse_args([])
+    d = SegmentOptions()
+    assert (a.contact_threshold, a.puncture_drop, a.puncture_window, a.knee, a.knee_window) == (
+        d.contact_threshold_n, d.puncture_drop_n, d.puncture_window_mm, d.knee_ratio, d.knee_window_mm)
