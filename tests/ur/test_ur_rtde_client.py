@@ -11,7 +11,7 @@ import pytest
 
 from pcnl_rig.drivers.ur import rtde_codec as c
 from pcnl_rig.drivers.ur.rtde_client import RTDEClient, RTDEPackage
-from pcnl_rig.errors import DeviceFault, RigConnectionError
+from pcnl_rig.errors import DeviceFault, RigConnectionError, RigTimeoutError
 from pcnl_rig.sim_doubles.ur import URControllerDouble, URFaults
 from pcnl_rig.timebase import monotonic_ns
 
@@ -180,3 +180,28 @@ def test_clock_fit_tracks_controller_drift() -> None:
         _collect(client, 1000)
         # Host time per controller second = 1 + drift: 2000 ppm, within the jitter of a busy machine.
         assert 1000 < client.clock.drift_ppm < 3000
+
+
+def test_falls_back_to_protocol_1_on_an_old_controller() -> None:
+    with URControllerDouble(frequency_hz=125.0, rtde_protocols=(1,)) as d, \
+            RTDEClient("127.0.0.1", d.rtde_port, outputs=OUTPUTS, inputs=("input_int_register_24",)) as client:
+        assert client.protocol_version == 1
+        pkgs = _collect(client, 5)
+        assert pkgs[-1].values["robot_mode"] == 7
+        client.send_inputs([9])
+        client.wait_for_package(monotonic_ns(), 5)
+        client.wait_for_package(monotonic_ns(), 5)
+        assert d.arm.input_ints[24] == 9
+
+
+def test_pause_and_resume(double: URControllerDouble) -> None:
+    with RTDEClient("127.0.0.1", double.rtde_port, outputs=OUTPUTS, frequency_hz=500) as client:
+        client.wait_for_package(0, 5)
+        client.pause()
+        n = client.packages
+        t = monotonic_ns()
+        with pytest.raises(RigTimeoutError):
+            client.wait_for_package(t, 0.3)
+        assert client.packages <= n + 1 and not client.stale  # paused on purpose is not stale
+        client.resume()
+        assert client.wait_for_package(monotonic_ns(), 5).controller_time_s > 0

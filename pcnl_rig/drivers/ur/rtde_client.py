@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import queue
 import socket
 import threading
 import time
@@ -93,6 +94,8 @@ class RTDEClient:
         self._last_inputs: tuple[c.Value, ...] | None = None
         self._ts_index = self.output_names.index("timestamp")
         self._fresh = threading.Condition()
+        self._paused = False
+        self._replies: queue.Queue[c.ControlReply] = queue.Queue()
 
     @property
     def address(self) -> str:
@@ -135,6 +138,39 @@ class RTDEClient:
             self._thread.join(timeout=5)
         self._connected.clear()
 
+    def pause(self) -> None:
+        """Ask the controller to stop streaming (the link stays up; the stream is not reported stale).
+
+        :raises DeviceFault: refused.  :raises RigTimeoutError: no reply.
+        """
+        self._paused = True
+        self._control(c.Pause(), c.CONTROL_PACKAGE_PAUSE)
+
+    def resume(self) -> None:
+        """Start streaming again after :meth:`pause`."""
+        self._control(c.Start(), c.CONTROL_PACKAGE_START)
+        self._last_rx_ns = monotonic_ns()
+        self._paused = False
+
+    def _control(self, msg: c.Message, kind: int) -> None:
+        while not self._replies.empty():
+            self._replies.get_nowait()
+        with self._send_lock:
+            sock = self._sock
+            if sock is None or not self._connected.is_set():
+                raise RigConnectionError(f"RTDE at {self.address}: not connected")
+            try:
+                sock.sendall(c.encode(msg, self.protocol_version))
+            except OSError as err:
+                raise RigConnectionError(f"RTDE at {self.address}: send failed ({err})") from err
+        try:
+            reply = self._replies.get(timeout=self.timeout_s)
+        except queue.Empty as err:
+            raise RigTimeoutError(f"RTDE at {self.address}: no reply to {type(msg).__name__} within "
+                                  f"{self.timeout_s} s") from err
+        if reply.kind != kind or not reply.accepted:
+            raise DeviceFault(f"RTDE at {self.address}: the controller refused {type(msg).__name__}")
+
     @property
     def connected(self) -> bool:
         return self._connected.is_set()
@@ -144,6 +180,8 @@ class RTDEClient:
         """True when no package arrived for ``stale_cycles`` cycles (or the link is down)."""
         if not self._connected.is_set():
             return True
+        if self._paused:
+            return False
         return self._stale or (monotonic_ns() - self._last_rx_ns) > self._stale_ns
 
     @property
@@ -211,6 +249,7 @@ class RTDEClient:
         self._sock = sock
         self._last_rx_ns = monotonic_ns()
         self._stale = False
+        self._paused = False
         self._connected.set()
 
     def _setup(self, sock: socket.socket) -> None:
@@ -342,7 +381,7 @@ class RTDEClient:
             try:
                 chunk = sock.recv(65536)
             except TimeoutError:
-                if not self._closing.is_set():
+                if not self._closing.is_set() and not self._paused:
                     self._set_stale(True)
                 continue
             t_rx = monotonic_ns()
@@ -373,7 +412,10 @@ class RTDEClient:
             msg = c.decode_from_controller(msg_type, payload, self.protocol_version)
             assert isinstance(msg, c.TextMessage)
             self._text(msg)
-        # Start/pause replies while streaming need no action.
+        elif msg_type in (c.CONTROL_PACKAGE_START, c.CONTROL_PACKAGE_PAUSE):
+            reply = c.decode_from_controller(msg_type, payload, self.protocol_version)
+            assert isinstance(reply, c.ControlReply)
+            self._replies.put(reply)
 
     def _reconnect(self) -> None:
         delay = 0.05

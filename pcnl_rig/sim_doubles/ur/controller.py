@@ -62,6 +62,7 @@ class URControllerDouble:
     :param protective_stop_force_n: a tool force above this triggers a protective stop.
     :param powered: start powered and with brakes released.
     :param clock_drift_ppm: the controller clock runs this much fast against the host (tests clock alignment).
+    :param rtde_protocols: RTDE protocol versions accepted ((1,) is a controller older than 3.5).
     """
 
     def __init__(self, world: MotionWorld | None = None, *, frequency_hz: float = 125.0, seed: int = 0,
@@ -69,7 +70,7 @@ class URControllerDouble:
                  dashboard_port: int = 0, secondary_port: int = 0, initial_pose: Pose = DEFAULT_POSE,
                  tcp_offset: tuple[float, ...] = (0.0, 0.0, 0.262, 0.0, 0.0, 0.0),
                  protective_stop_force_n: float = 150.0, powered: bool = True,
-                 clock_drift_ppm: float = 0.0) -> None:
+                 clock_drift_ppm: float = 0.0, rtde_protocols: tuple[int, ...] = (1, 2)) -> None:
         if frequency_hz not in (125.0, 500.0):
             raise RigError(f"frequency_hz = {frequency_hz}: the double runs as a CB3 (125) or an e-Series (500)")
         self.frequency_hz = float(frequency_hz)
@@ -84,7 +85,7 @@ class URControllerDouble:
         polyscope = f"URSoftware {'.'.join(str(v) for v in self.version)} (simulated)"
         self._ports = (rtde_port, dashboard_port, secondary_port)
         self.rtde = RTDEServer(self.arm, host, rtde_port, self.frequency_hz, self.version,
-                               self.faults.fieldbus_registers)
+                               self.faults.fieldbus_registers, rtde_protocols)
         self.dashboard = DashboardServer(self.arm, host, dashboard_port, self.version[0], polyscope,
                                          lambda: self._remote)
         self.secondary = SecondaryServer(self.arm, host, secondary_port, lambda: self._remote)

@@ -56,11 +56,12 @@ class RTDEServer:
     """
 
     def __init__(self, arm: SimArm, host: str, port: int, base_hz: float, version: tuple[int, int, int, int],
-                 fieldbus_registers: bool = False) -> None:
+                 fieldbus_registers: bool = False, protocols: tuple[int, ...] = (1, 2)) -> None:
         self.arm = arm
         self.base_hz = base_hz
         self.version = version
         self.fieldbus_registers = fieldbus_registers
+        self.protocols = protocols
         self.sessions: list[Session] = []
         self._lock = threading.Lock()
         self._owners: dict[str, Session] = {}
@@ -116,7 +117,7 @@ class RTDEServer:
     def _handle(self, session: Session, msg_type: int, payload: bytes) -> None:
         msg = c.decode_from_client(msg_type, payload, session.version)
         if isinstance(msg, c.RequestProtocolVersion):
-            ok = msg.version in (1, 2)
+            ok = msg.version in self.protocols
             if ok:
                 session.version = msg.version
             self._reply(session, c.ProtocolVersionReply(ok))
