@@ -112,3 +112,31 @@ def test_tolerant_name_lists(double: URControllerDouble, names: bytes) -> None:
         while len(got) < 2:
             got += framer.feed(s.recv(4096))
         assert c.decode_from_controller(*got[1]) == c.SetupReply(ord("O"), 1, ("DOUBLE", "VECTOR6D"))
+
+
+def test_sender_decodes_primary_robot_messages() -> None:
+    import struct
+    import threading
+
+    def msg(kind: int, body: bytes) -> bytes:
+        payload = struct.pack(">BQbB", 20, 123, -2, kind) + body
+        return struct.pack(">i", len(payload) + 4) + payload
+
+    state = struct.pack(">iB", 9, 16) + b"\x00" * 4  # a robot state package: skipped by size
+    wire = (state + msg(0, b"hello") + msg(10, struct.pack(">ii", 12, 3) + b"compile error")
+            + msg(6, struct.pack(">iiiBI", 153, 0, 3, 0, 0) + b"protective stop")
+            + msg(7, struct.pack(">iiB", 5, 0, 19) + b"PROGRAM_XXX_STARTED" + b"pcnl"))
+    with socket.create_server(("127.0.0.1", 0)) as srv:
+        def serve() -> None:
+            conn, _ = srv.accept()
+            for i in range(0, len(wire), 7):  # dribble: the reader must reassemble packages
+                conn.sendall(wire[i:i + 7])
+            conn.close()
+
+        t = threading.Thread(target=serve, daemon=True)
+        t.start()
+        with URScriptSender("127.0.0.1", srv.getsockname()[1]) as sender:
+            assert _until(lambda: len(sender.messages) >= 4, 5)
+        t.join(5)
+    assert list(sender.messages) == ["hello", "runtime exception at line 12, column 3: compile error",
+                                     "error C153A0: protective stop", "PROGRAM_XXX_STARTED: pcnl"]

@@ -19,6 +19,10 @@ from pcnl_rig.errors import RigConnectionError
 
 log = logging.getLogger("pcnl_rig.ur.controller")
 ROBOT_MESSAGE = 20
+MSG_TEXT = 0
+MSG_ERROR_CODE = 6
+MSG_KEY = 7
+MSG_RUNTIME_EXCEPTION = 10
 
 
 class URScriptSender:
@@ -115,12 +119,34 @@ class URScriptSender:
                 self._package(package)
 
     def _package(self, package: bytes) -> None:
+        # Robot message: int32 size, uint8 type 20, uint64 timestamp, int8 source, uint8 robot message type, body
+        # (layouts as URCL's primary parser reads them).
         if package[4] != ROBOT_MESSAGE or len(package) < 15:
             return  # robot state packages: the RTDE stream is our source of state
         msg_type = package[14]
-        if msg_type == 0:
-            text = package[15:].decode("utf-8", "replace")
-            self.messages.append(text)
-            log.info("secondary: %s", text)
-        else:
+        body = package[15:]
+        text: str | None = None
+        level = logging.INFO
+        try:
+            if msg_type == MSG_TEXT:
+                text = body.decode("utf-8", "replace")
+            elif msg_type == MSG_RUNTIME_EXCEPTION:
+                line, column = struct.unpack_from(">ii", body)
+                text = f"runtime exception at line {line}, column {column}: {body[8:].decode('utf-8', 'replace')}"
+                level = logging.ERROR
+            elif msg_type == MSG_ERROR_CODE:
+                code, argument, _report_level, _dtype, _data = struct.unpack_from(">iiiBI", body)
+                text = f"error C{code}A{argument}: {body[17:].decode('utf-8', 'replace')}"
+                level = logging.ERROR
+            elif msg_type == MSG_KEY:
+                code, argument, title_size = struct.unpack_from(">iiB", body)
+                title = body[9:9 + title_size].decode("utf-8", "replace")
+                text = f"{title}: {body[9 + title_size:].decode('utf-8', 'replace')}".rstrip(": ")
+        except struct.error:
+            log.debug("secondary: short robot message of type %d", msg_type)
+            return
+        if text is None:
             log.debug("secondary: robot message of type %d", msg_type)
+            return
+        self.messages.append(text)
+        log.log(level, "secondary: %s", text)
