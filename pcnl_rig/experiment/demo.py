@@ -74,7 +74,7 @@ def run_demo(out_dir: Path, *, protocol_path: Path = DEMO_PROTOCOL, model: str =
 
     console = console or Console(stderr=True)
     t0 = time.monotonic()
-    protocol = load_and_check(protocol_path, RigConfig())  # refuse a bad file before starting anything
+    protocol = load_and_check(protocol_path, RigConfig(limits=SIM_LIMITS))  # refuse a bad file before starting
     scene = GelScene.from_sites([s.surface for s in protocol.sites])
     params = model_params(model)
     console.print(f"[bold]pcnl-rig demo[/]: {protocol.name} ({protocol.n_trials} trials) on the simulated rig "

@@ -480,7 +480,14 @@ class Runner:
         self._live.insert_samples = None
         result.retracted = False
         if trip.retract_allowed and not self.interrupt.requested:
-            result.retracted = self._retract_after_trip(trial, rec)
+            try:
+                result.retracted = self._retract_after_trip(trial, rec)
+            except Interrupted:
+                # Ctrl-C while pulling out: stop where we are; the trial failed on its trip, the series aborts.
+                self._stop_quietly()
+                rec.stop("fail", f"{result.reason}; retraction interrupted by the operator (Ctrl-C)",
+                         retracted=False, **trip.as_fields())
+                raise
         rec.stop("fail", result.reason, retracted=result.retracted, **trip.as_fields())
 
     def _wait_still(self, timeout_s: float) -> None:

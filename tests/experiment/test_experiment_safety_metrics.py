@@ -1,0 +1,135 @@
+"""The safety monitor's rules and the headline figures, in isolation (no devices)."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from pcnl_rig.config import Workspace
+from pcnl_rig.experiment.metrics import insertion_metrics
+from pcnl_rig.experiment.safety import SafetyLimits, SafetyMonitor, Trip
+from pcnl_rig.records import Pose, RobotState
+from pcnl_rig.timebase import monotonic_ns
+
+LIMITS = SafetyLimits(max_force_n=10.0, max_depth_mm=50.0, force_stale_s=0.2, robot_stale_s=0.2,
+                      workspace=Workspace(x=(0.0, 1.0), y=(-1.0, 1.0), z=(-0.5, 1.0)))
+
+
+def _state(z: float, safety_mode: int = 1, runtime_state: int = 2, x: float = 0.4) -> RobotState:
+    return RobotState(monotonic_ns(), 0.0, Pose(x, 0.0, z, math.pi, 0.0, 0.0), safety_mode=safety_mode,
+                      runtime_state=runtime_state)
+
+
+class _Arm:
+    def __init__(self) -> None:
+        self.stops = 0
+
+    def stop(self) -> int:
+        self.stops += 1
+        return monotonic_ns()
+
+
+def _monitor(arm: _Arm, trips: list[Trip]) -> SafetyMonitor:
+    return SafetyMonitor(LIMITS, arm.stop, lambda s: (0.10 - s.tcp_pose.z) * 1000.0, on_trip=trips.append)
+
+
+def test_force_trip_once_per_arming_and_rearm() -> None:
+    arm, trips = _Arm(), []
+    with _monitor(arm, trips) as m:
+        m.arm()
+        m.on_robot_state(_state(0.09))
+        m.on_force(9.9, monotonic_ns())
+        assert not m.tripped.is_set()
+        m.on_force(-10.5, monotonic_ns())  # either sign: a pull beyond the limit trips too
+        m.on_force(20.0, monotonic_ns())
+        assert arm.stops == 1 and len(trips) == 1
+        trip = trips[0]
+        assert trip.monitor == "force" and trip.value == -10.5 and trip.limit == 10.0
+        assert trip.depth_at_trip_mm == pytest.approx(10.0)
+        assert trip.t_stop_ns >= trip.t_sample_ns
+        m.on_robot_state(_state(0.0895))  # the arm coasts 0.5 mm further
+        assert m.trip is not None and m.trip.overshoot_mm == pytest.approx(0.5)
+        m.arm()
+        assert m.trip is None and not m.tripped.is_set()
+        m.on_force(11.0, monotonic_ns())
+        assert arm.stops == 2
+
+
+@pytest.mark.parametrize(("state", "monitor"), [
+    (_state(0.04), "depth"),
+    (_state(0.09, safety_mode=3), "protective_stop"),
+    (_state(0.09, safety_mode=7), "emergency_stop"),
+    (_state(0.09, runtime_state=1), "program_stopped"),
+    (_state(0.09, x=1.5), "workspace"),
+])
+def test_robot_state_monitors(state: RobotState, monitor: str) -> None:
+    arm, trips = _Arm(), []
+    with _monitor(arm, trips) as m:
+        m.arm()
+        m.on_robot_state(state)
+        assert [t.monitor for t in trips] == [monitor]
+        assert arm.stops == 1
+        assert trips[0].retract_allowed == (monitor == "depth")
+
+
+def test_disarmed_monitor_never_stops() -> None:
+    arm, trips = _Arm(), []
+    with _monitor(arm, trips) as m:
+        m.on_force(100.0, monotonic_ns())
+        m.on_robot_state(_state(0.0, safety_mode=3))
+        assert arm.stops == 0 and not trips
+
+
+def test_stale_streams_trip_from_the_watchdog() -> None:
+    arm, trips = _Arm(), []
+    with _monitor(arm, trips) as m:
+        m.arm()
+        # Keep the robot stream fresh from a thread, send no force: stale_force must trip within the limit + margin.
+        stop = threading.Event()
+
+        def feed() -> None:
+            while not stop.wait(0.008):
+                m.on_robot_state(_state(0.09))
+
+        t = threading.Thread(target=feed, daemon=True)
+        t.start()
+        try:
+            assert m.tripped.wait(5.0)
+        finally:
+            stop.set()
+            t.join()
+        assert trips[0].monitor == "stale_force"
+        assert trips[0].value >= LIMITS.force_stale_s
+
+
+def test_stop_failure_is_recorded_not_lost() -> None:
+    trips: list[Trip] = []
+
+    def broken_stop() -> int:
+        raise ConnectionError("socket gone")
+
+    with SafetyMonitor(LIMITS, broken_stop, lambda s: 0.0, on_trip=trips.append) as m:
+        m.arm()
+        m.on_force(50.0, monotonic_ns())
+    assert "socket gone" in trips[0].stop_error
+    assert not trips[0].retract_allowed
+
+
+def test_metrics_puncture_peak_steady() -> None:
+    depth = np.linspace(-5.0, 60.0, 651)
+    force = np.where(depth < 0, 0.0, np.where(depth < 4.0, depth * 0.5, 0.5 + 0.02 * depth))
+    m = insertion_metrics(depth, force, 60.0)
+    assert m.puncture_depth_mm == pytest.approx(4.0, abs=0.3)
+    assert m.peak_force_n == pytest.approx(2.0, abs=0.2)  # the puncture peak (smoothed), above 1.7 N at full depth
+    assert m.peak_depth_mm == pytest.approx(4.0, abs=0.3)
+    expected = np.mean(0.5 + 0.02 * depth[(depth >= m.puncture_depth_mm + 5) & (depth <= 55.0)])
+    assert m.steady_mean_force_n == pytest.approx(expected, rel=1e-6)
+    assert m.max_depth_mm == pytest.approx(60.0)
+
+
+def test_metrics_of_no_samples_are_nan() -> None:
+    m = insertion_metrics(np.array([]), np.array([]), 50.0)
+    assert math.isnan(m.peak_force_n) and m.samples == 0
