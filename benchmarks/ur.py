@@ -92,6 +92,45 @@ def bench_stream(seconds: float) -> None:
           f"{report.get('cycles')} cycles, {report.get('overruns')} skipped")
 
 
+def bench_stop_latency(trials: int = 10) -> None:
+    """Facade stop(): host call → first package showing deceleration, against the double in its own process."""
+    from pcnl_rig.drivers.ur.ur5 import UR5
+    from pcnl_rig.records import RobotState
+
+    proc = subprocess.Popen([sys.executable, "-m", "pcnl_rig.sim_doubles.ur", "--frequency", "500"],
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    ep = json.loads(proc.stdout.readline())["ur"]
+    latencies: list[float] = []
+    try:
+        with UR5(ep["host"], rtde_port=ep["rtde_port"], dashboard_port=ep["dashboard_port"],
+                 secondary_port=ep["secondary_port"], frequency_hz=500.0) as ur:
+            for i in range(trials):
+                seen: list[RobotState] = []
+                cruising = threading.Event()
+
+                def on(s: RobotState, seen: list[RobotState] = seen, cruising: threading.Event = cruising) -> None:
+                    seen.append(s)
+                    if float(np.linalg.norm(s.tcp_speed[:3])) > 0.0499:
+                        cruising.set()
+
+                unsubscribe = ur.subscribe(on)
+                ur.insert(0.02 if i % 2 == 0 else -0.02, 0.05, 2.0, wait=False)
+                cruising.wait(5)
+                t0 = time.monotonic_ns()
+                ur.stop(2.0)
+                ur.wait_motion_done(5)
+                unsubscribe()
+                slower = next(s for s in seen if s.t_mono_ns > t0 and float(np.linalg.norm(s.tcp_speed[:3])) < 0.0499)
+                latencies.append((slower.t_mono_ns - t0) / 1e6)
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=20)
+    lat = np.asarray(latencies)
+    print(f"stop latency (stop() → first decelerating package), {trials} trials at 500 Hz: "
+          f"p50 {np.median(lat):.2f} ms, max {lat.max():.2f} ms")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=60.0)
@@ -99,6 +138,7 @@ def main() -> None:
     bench_decode()
     threading.current_thread().name = "bench"
     bench_stream(args.seconds)
+    bench_stop_latency()
 
 
 if __name__ == "__main__":

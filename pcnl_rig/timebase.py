@@ -13,6 +13,8 @@ from collections import deque
 from dataclasses import dataclass
 
 NS_PER_S = 1_000_000_000
+#: The drift is estimated only from pairs spanning at least this much device time.
+MIN_DRIFT_SPAN_S = 1.0
 
 
 def monotonic_ns() -> int:
@@ -86,20 +88,25 @@ class DeviceClockFit:
             self._offset_ns = host_mono_ns - device_s * NS_PER_S
             return
         # Recompute cheaply: refit drift every 64 pairs (drift changes slowly), offset on every pair.
-        if n % 64 == 0 or n < 64:
+        refit = n % 64 == 0 or n < 64
+        if refit:
             self._refit_drift()
         scale = (1.0 + self._drift) * NS_PER_S
         candidate = host_mono_ns - device_s * scale
-        if self._offset_ns is None or candidate < self._offset_ns:
-            self._offset_ns = candidate
-        elif n % 64 == 0:
+        if refit:
+            # The offset belongs to one drift: after a refit, take the lower envelope again with the new one.
             self._offset_ns = min(h - d * scale for d, h in self._pairs)
+        elif self._offset_ns is None or candidate < self._offset_ns:
+            self._offset_ns = candidate
 
     def _refit_drift(self) -> None:
         n = len(self._pairs)
         if n < 2:
             return
         d0, h0 = self._pairs[0]
+        if self._pairs[-1][0] - d0 < MIN_DRIFT_SPAN_S:
+            # Over a short span, receipt jitter swamps any real drift: keep the previous estimate.
+            return
         sx = sy = sxx = sxy = 0.0
         for d, h in self._pairs:
             x = d - d0

@@ -174,10 +174,10 @@ def test_controller_text_messages_become_log_records(double: URControllerDouble,
 
 
 def test_clock_fit_tracks_controller_drift() -> None:
-    # The double's clock runs 2000 ppm fast: controller seconds are shorter than host seconds.
+    # The double's clock runs 2000 ppm slow: a controller second lasts 1.002 host seconds.
     with URControllerDouble(frequency_hz=500.0, clock_drift_ppm=2000.0) as d, \
             RTDEClient("127.0.0.1", d.rtde_port, outputs=OUTPUTS, frequency_hz=500) as client:
-        _collect(client, 1000)
+        _collect(client, 2000)  # 4 s: the fit estimates drift from pairs spanning at least 1 s, refit every 64
         # Host time per controller second = 1 + drift: 2000 ppm, within the jitter of a busy machine.
         assert 1000 < client.clock.drift_ppm < 3000
 

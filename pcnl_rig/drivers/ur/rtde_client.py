@@ -95,6 +95,9 @@ class RTDEClient:
         self._ts_index = self.output_names.index("timestamp")
         self._fresh = threading.Condition()
         self._paused = False
+        self._clock_every = max(1, int(frequency_hz // 62.5))
+        self._block_best: tuple[float, float, int] | None = None
+        self._block_n = 0
         self._replies: queue.Queue[c.ControlReply] = queue.Queue()
 
     @property
@@ -397,7 +400,7 @@ class RTDEClient:
             data = payload if self.protocol_version == 1 else payload[1:]
             values = recipe.unpack(data)
             ts = float(values[self._ts_index])  # type: ignore[arg-type]
-            self.clock.add(ts, t_rx)
+            self._feed_clock(ts, t_rx)
             pkg = RTDEPackage(t_rx, ts, dict(zip(recipe.names, values, strict=True)))
             self._last_rx_ns = t_rx
             self.packages += 1
@@ -417,6 +420,19 @@ class RTDEClient:
             assert isinstance(reply, c.ControlReply)
             self._replies.put(reply)
 
+    def _feed_clock(self, ts: float, t_rx: int) -> None:
+        # The fit wants the lower envelope of (receipt - controller time); giving it only the least-delayed package
+        # of each block of ~16 ms keeps that envelope, lengthens the fit's window, and costs far less CPU at 500 Hz.
+        delay = t_rx - ts * 1e9
+        if self._block_best is None or delay < self._block_best[0]:
+            self._block_best = (delay, ts, t_rx)
+        self._block_n += 1
+        if self._block_n >= self._clock_every or not self.clock.ready:
+            _, best_ts, best_rx = self._block_best
+            self.clock.add(best_ts, best_rx)
+            self._block_best = None
+            self._block_n = 0
+
     def _reconnect(self) -> None:
         delay = 0.05
         while not self._closing.is_set():
@@ -430,6 +446,8 @@ class RTDEClient:
                 continue
             self.reconnects += 1
             self.clock.reset()  # the controller may have restarted: its uptime no longer maps the same way
+            self._block_best = None
+            self._block_n = 0
             log.warning("RTDE at %s: reconnected (recipes set up again)", self.address)
             return
 

@@ -61,7 +61,8 @@ class URControllerDouble:
     :param tcp_offset: the installation's TCP (flange → needle tip); defaults to the rig's default tool.
     :param protective_stop_force_n: a tool force above this triggers a protective stop.
     :param powered: start powered and with brakes released.
-    :param clock_drift_ppm: the controller clock runs this much fast against the host (tests clock alignment).
+    :param clock_drift_ppm: the controller clock runs this much slow (positive) against the host: its cycle lasts
+        (1 + drift) host periods (tests clock alignment).
     :param rtde_protocols: RTDE protocol versions accepted ((1,) is a controller older than 3.5).
     """
 
