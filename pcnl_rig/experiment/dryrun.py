@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from rich import box
 from rich.console import Console, Group
 from rich.table import Table
 from rich.text import Text
@@ -17,7 +18,7 @@ def _fmt_duration(seconds: float) -> str:
 
 def trials_table(plan: Plan) -> Table:
     """One row per trial: site, speed, depth, duration, predicted peak force."""
-    table = Table(title=f"{plan.protocol.name}: {len(plan.trials)} trial(s), about {_fmt_duration(plan.duration_s)}")
+    table = Table(box=box.SIMPLE_HEAD, title=f"{plan.protocol.name}: {len(plan.trials)} trial(s), about {_fmt_duration(plan.duration_s)}")
     for col in ("trial", "site", "speed mm/s", "depth mm", "repeat", "duration", "predicted peak N"):
         table.add_column(col, justify="right" if col not in ("site",) else "left")
     for t in plan.trials:
@@ -29,7 +30,7 @@ def trials_table(plan: Plan) -> Table:
 
 def phases_table(plan: Plan) -> Table:
     """Every phase of every trial: target, speed, distance, duration."""
-    table = Table(title="phases")
+    table = Table(box=box.SIMPLE_HEAD, title="phases")
     for col in ("trial", "phase", "target x y z (m)", "depth mm", "mm/s", "dist mm", "duration"):
         table.add_column(col, justify="left" if col in ("phase", "target x y z (m)") else "right", no_wrap=True)
     for t in plan.trials:

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from rich import box
 from rich.console import Console
 from rich.table import Table
 
@@ -38,9 +39,9 @@ def _fmt(value: float | None, digits: int = 2) -> str:
 def summary_table(result: SeriesResult) -> Table:
     """One row per trial: status, headline figures and the model's prediction."""
     colour = {"success": "green", "abort": "yellow", "fail": "red"}
-    table = Table(title=f"series {result.status.upper()}" + (f": {result.reason}" if result.reason else ""),
+    table = Table(box=box.SIMPLE_HEAD, title=f"series {result.status.upper()}" + (f": {result.reason}" if result.reason else ""),
                   title_style=f"bold {colour.get(result.status, 'white')}")
-    for col in ("trial", "site", "mm/s", "depth", "status", "peak N", "model N", "punct. mm", "steady N"):
+    for col in ("#", "site", "mm/s", "depth", "status", "peak N", "model N", "punct.", "steady N"):
         table.add_column(col, justify="left" if col in ("site", "status") else "right", no_wrap=True)
     for r in result.trials:
         t, m = r.trial, r.metrics
