@@ -18,7 +18,8 @@ def _fmt_duration(seconds: float) -> str:
 
 def trials_table(plan: Plan) -> Table:
     """One row per trial: site, speed, depth, duration, predicted peak force."""
-    table = Table(box=box.SIMPLE_HEAD, title=f"{plan.protocol.name}: {len(plan.trials)} trial(s), about {_fmt_duration(plan.duration_s)}")
+    title = f"{plan.protocol.name}: {len(plan.trials)} trial(s), about {_fmt_duration(plan.duration_s)}"
+    table = Table(box=box.SIMPLE_HEAD, title=title)
     for col in ("trial", "site", "speed mm/s", "depth mm", "repeat", "duration", "predicted peak N"):
         table.add_column(col, justify="right" if col not in ("site",) else "left")
     for t in plan.trials:

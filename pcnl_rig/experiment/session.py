@@ -39,7 +39,8 @@ def _fmt(value: float | None, digits: int = 2) -> str:
 def summary_table(result: SeriesResult) -> Table:
     """One row per trial: status, headline figures and the model's prediction."""
     colour = {"success": "green", "abort": "yellow", "fail": "red"}
-    table = Table(box=box.SIMPLE_HEAD, title=f"series {result.status.upper()}" + (f": {result.reason}" if result.reason else ""),
+    title = f"series {result.status.upper()}" + (f": {result.reason}" if result.reason else "")
+    table = Table(box=box.SIMPLE_HEAD, title=title,
                   title_style=f"bold {colour.get(result.status, 'white')}")
     for col in ("#", "site", "mm/s", "depth", "status", "peak N", "model N", "punct.", "steady N"):
         table.add_column(col, justify="left" if col in ("site", "status") else "right", no_wrap=True)
