@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from pathlib import Path
@@ -64,9 +65,11 @@ def run_series(plan: Plan, rig: RigConfig, *, protocol_path: Path, rig_path: Pat
     info: dict[str, Any] = {"operator": operator, "notes": notes, "protocol_path": str(protocol_path),
                             "rig_path": str(rig_path or ""), "model": model,
                             "protocol_bytes": Path(protocol_path).read_bytes()}
-    sink = _view_sink(directory) if view else None
     progress: ProgressSink = ProgressSink() if quiet else RichProgress(console)
-    with progress:
+    with contextlib.ExitStack() as stack:
+        # One live view serves every trial's recording in turn; closed after the series.
+        sink = stack.enter_context(_view_sink()) if view else None
+        stack.enter_context(progress)
         runner = Runner(lambda: connect_rig(rig), plan, directory, info, config=rig, progress=progress, view=sink)
         result = runner.run()
     console.print(summary_table(result))
@@ -75,7 +78,7 @@ def run_series(plan: Plan, rig: RigConfig, *, protocol_path: Path, rig_path: Pat
     return result
 
 
-def _view_sink(directory: Path) -> Any:
+def _view_sink() -> Any:
     """A live rerun viewer for the run (``--view``)."""
     from pcnl_rig.recording.rerun_sink import RerunSink
 
