@@ -77,13 +77,26 @@ def test_stop_latency_and_deceleration(ur5: UR5, double: URControllerDouble) -> 
     assert _speed(done) == 0.0 and not double.is_moving
 
 
-def test_stop_from_another_thread_ends_a_waiting_insert(ur5: UR5) -> None:
-    timer = threading.Timer(0.3, ur5.stop)
-    timer.start()
+def test_stop_from_a_state_callback_ends_a_waiting_insert(ur5: UR5) -> None:
+    # As a safety monitor does: stop() on the receive thread, from a state callback, while the main thread waits.
+    start = ur5.latest_state
+    assert start is not None
+    stopped: list[float] = []
+
+    def monitor(s: RobotState) -> None:
+        depth = float((s.tcp_pose.position - start.tcp_pose.position) @ start.tcp_pose.tool_z())
+        if depth > 0.005 and not stopped:
+            stopped.append(depth)
+            ur5.stop(decel_m_s2=2.0)
+
+    ur5.subscribe(monitor)
     result = ur5.insert(0.05, 0.02, 0.5, wait=True)
-    timer.join()
-    assert not result.completed
-    assert result.duration_s < 2.0
+    assert stopped and not result.completed
+    end = ur5.latest_state
+    assert end is not None
+    depth = float((end.tcp_pose.position - start.tcp_pose.position) @ start.tcp_pose.tool_z())
+    # Within a few cycles plus 0.1 mm of deceleration on a quiet machine; room for a descheduled test process.
+    assert 0.005 < depth < 0.010
 
 
 def _raw_program_client(d: URControllerDouble, layout: cp.ProgramLayout) -> tuple[object, c.Recipe]:
@@ -293,3 +306,9 @@ def test_emergency_stop_during_a_move_is_reported() -> None:
             ur.insert(0.05, 0.01, 0.5)
         assert not d.is_moving
         assert ur.latest_state is not None and ur.latest_state.emergency_stopped
+
+
+def test_unreachable_target_stops_the_program_with_a_message(ur5: UR5, double: URControllerDouble) -> None:
+    with pytest.raises(DeviceFault, match="out of reach"):
+        ur5.move_linear(Pose(1.5, 0.0, 0.3, 3.14159, 0.0, 0.0), 0.1, 1.0)
+    assert not double.is_moving

@@ -26,6 +26,7 @@ from pcnl_rig.drivers.ur.modes import (
     SafetyMode,
 )
 from pcnl_rig.drivers.ur.rtde_codec import LEVEL_ERROR, LEVEL_INFO, LEVEL_WARNING, TextMessage
+from pcnl_rig.errors import RigError
 from pcnl_rig.records import Pose
 from pcnl_rig.sim_doubles.ur.motion import JointMove, LinearMove, Segment, VelocityRamp
 from pcnl_rig.sim_doubles.ur.world import FreeSpace, MotionWorld
@@ -141,9 +142,22 @@ class SimArm:
     # --- motion commands (from programs) -----------------------------------------------------------------------
 
     def movel(self, target: Pose, a: float, v: float) -> None:
+        if not self._reachable(target, "movel"):
+            return
         t1 = pose_to_matrix(target)
         self._start(LinearMove(self.pos.copy(), self.rot.copy(), t1[:3, 3].copy(), t1[:3, :3].copy(), a, v,
                                self.speed.copy()))
+
+    def _reachable(self, target: Pose, what: str) -> bool:
+        """Whether the arm can reach ``target``; if not, the program stops with an error, as on the robot."""
+        try:
+            self.kin.inverse(target, self.q)
+        except RigError:
+            self.say(f"{what}: target {[round(v, 4) for v in target.as_list()]} is out of reach", LEVEL_ERROR,
+                     "URScript")
+            self.stop_program(f"{what} target out of reach")
+            return False
+        return True
 
     def movej(self, q: tuple[float, ...], a: float, v: float) -> None:
         self._start(JointMove(self.kin, self.q, q, a, v))

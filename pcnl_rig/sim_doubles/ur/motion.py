@@ -146,7 +146,8 @@ class VelocityRamp:
         speed, disp = self._integral(t)
         # The angular displacement is integrated as a rotation vector: exact when the axis is fixed (stop, speedl).
         rot = rotvec_to_matrix(disp[3:]) @ self.r0
-        return Sample(self.p0 + disp[:3], rot, speed, t >= self.duration)
+        # A ramp to a non-zero speed never ends by itself: the program decides when to stop (speedl's time).
+        return Sample(self.p0 + disp[:3], rot, speed, self.stops and t >= self.duration)
 
 
 class JointMove:

@@ -89,16 +89,25 @@ class ControlProgram:
 class MotionCommand:
     """A one-line script: runs one motion, then the program ends (and the arm stops, as at a program's end)."""
 
-    def __init__(self, name: str, start: Callable[[SimArm], None], stop_decel: float) -> None:
+    def __init__(self, name: str, start: Callable[[SimArm], None], stop_decel: float,
+                 stop_after_s: float | None = None) -> None:
         self.name = name
         self._start_motion = start
         self._stop_decel = stop_decel
+        self._stop_after = stop_after_s
         self._started = False
+        self._t0 = 0.0
 
     def step(self, arm: SimArm, t: float) -> bool:
         if not self._started:
             self._started = True
+            self._t0 = t
             self._start_motion(arm)
+            return True
+        if self._stop_after is not None and t - self._t0 >= self._stop_after:
+            # speedl returns after its time; the program then ends and the arm decelerates.
+            self._stop_after = None
+            arm.stopl(self._stop_decel)
             return True
         if arm.moving:
             return True
@@ -175,4 +184,4 @@ def parse_one_line(line: str, arm: SimArm) -> MotionCommand | None:
     xd = _vec6(_arg(args, kwargs, 0, "xd", None), "speedl speed")
     a = float(_arg(args, kwargs, 1, "a", None))  # type: ignore[arg-type]
     t = float(_arg(args, kwargs, 2, "t", 0.0))  # type: ignore[arg-type]
-    return MotionCommand("speedl", lambda arm: arm.speedl(xd, a, t), a)
+    return MotionCommand("speedl", lambda arm: arm.speedl(xd, a, t), a, stop_after_s=t)
