@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from conftest import fast_protocol_dict
+from experiment_helpers import fast_protocol_dict, write_protocol
 from rich.console import Console
 
 from pcnl_rig.experiment.demo import DEMO_PROTOCOL, run_demo
@@ -15,11 +15,9 @@ from pcnl_rig.recording.loader import load_run
 
 @pytest.mark.timeout(120)
 def test_demo_runs_series_and_writes_report(tmp_path: Path) -> None:
-    from test_experiment_protocol import _write  # the suite's small TOML writer
-
     data = fast_protocol_dict()
     data["series"]["depths_mm"] = [10.0, 20.0]
-    protocol = _write(tmp_path, data)
+    protocol = write_protocol(tmp_path, data)
     console = Console(record=True, width=120)
     result = run_demo(tmp_path / "runs", protocol_path=protocol, console=console, progress=False)
     assert result.series.status == "success", result.series.reason

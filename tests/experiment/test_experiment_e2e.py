@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import TEST_LIMITS
+from experiment_helpers import TEST_LIMITS
 
 from pcnl_rig.experiment.devices import connect_rig
 from pcnl_rig.experiment.index import read_index

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from experiment_helpers import write_protocol
 
 from pcnl_rig.commands import run as run_cmd
 from pcnl_rig.config import LimitsConfig, RigConfig
@@ -24,43 +25,6 @@ def _base() -> dict[str, Any]:
     return tomllib.loads(DEPTH.read_text(encoding="utf-8"))
 
 
-def _write(tmp_path: Path, data: dict[str, Any]) -> Path:
-    """Write a protocol mapping as TOML (a tiny writer: the protocol uses tables, arrays of tables and scalars)."""
-    lines: list[str] = []
-
-    def value(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return '"' + v.replace('"', '\\"') + '"'
-        if isinstance(v, list):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        return repr(v)
-
-    def table(prefix: str, t: dict[str, Any], header: str) -> None:
-        lines.append(header)
-        sub = []
-        for k, v in t.items():
-            if isinstance(v, dict):
-                sub.append((k, v))
-            else:
-                lines.append(f"{k} = {value(v)}")
-        for k, v in sub:
-            table(f"{prefix}.{k}", v, f"[{prefix}.{k}]")
-
-    for key, v in data.items():
-        if isinstance(v, dict):
-            table(key, v, f"[{key}]")
-        elif isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                table(key, item, f"[[{key}]]")
-        else:
-            lines.insert(0, f"{key} = {value(v)}")
-    path = tmp_path / "p.toml"
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
-
-
 def test_shipped_protocols_load_and_check() -> None:
     rig = RigConfig()
     depth = load_and_check(DEPTH, rig)
@@ -74,7 +38,7 @@ def test_shipped_protocols_load_and_check() -> None:
 
 def test_round_trip_writer_matches_file(tmp_path: Path) -> None:
     # The test's TOML writer must reproduce the shipped protocol exactly, or the mistake tests below prove nothing.
-    assert load_protocol(_write(tmp_path, _base())) == load_protocol(DEPTH)
+    assert load_protocol(write_protocol(tmp_path, _base())) == load_protocol(DEPTH)
 
 
 MISTAKES: list[tuple[str, Any, list[str]]] = [
@@ -115,7 +79,7 @@ def test_each_mistake_is_refused_naming_file_field_value_range(tmp_path: Path, w
                                                                words: list[str]) -> None:
     data = copy.deepcopy(_base())
     edit(data)
-    path = _write(tmp_path, data)
+    path = write_protocol(tmp_path, data)
     with pytest.raises(ConfigError) as info:
         load_and_check(path, RigConfig())
     message = str(info.value)
@@ -130,7 +94,7 @@ def test_all_problems_reported_at_once(tmp_path: Path) -> None:
     data["series"]["speeds_mm_s"] = [250.0]
     data["sites"] = data["sites"][:2]
     with pytest.raises(ConfigError) as info:
-        load_and_check(_write(tmp_path, data), RigConfig())
+        load_and_check(write_protocol(tmp_path, data), RigConfig())
     assert "limits.max_force_n" in str(info.value)
     assert "series.speeds_mm_s[0]" in str(info.value)
     assert "fresh entry sites" in str(info.value)
@@ -180,7 +144,7 @@ def test_move_duration_trapezoid_and_triangle() -> None:
 def test_trial_order_depth_first(tmp_path: Path) -> None:
     data = copy.deepcopy(_base())
     data["series"].update(speeds_mm_s=[10.0, 20.0], depths_mm=[30.0, 40.0], order="depth_first")
-    protocol = load_protocol(_write(tmp_path, data))
+    protocol = load_protocol(write_protocol(tmp_path, data))
     assert trial_order(protocol) == [(10.0, 30.0, 1), (20.0, 30.0, 1), (10.0, 40.0, 1), (20.0, 40.0, 1)]
 
 
@@ -208,7 +172,7 @@ def test_run_cli_refuses_bad_protocol_before_connecting(tmp_path: Path, capsys: 
 
     data = copy.deepcopy(_base())
     data["sites"] = data["sites"][:1]
-    path = _write(tmp_path, data)
+    path = write_protocol(tmp_path, data)
     rig = tmp_path / "rig.toml"
     # A rig pointing at a closed port: a refusal must come from the protocol check, never from a connection attempt.
     rig.write_text('[robot]\nhost = "127.0.0.1"\nrtde_port = 9\n', encoding="utf-8")

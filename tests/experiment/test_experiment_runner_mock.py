@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import TEST_LIMITS
+from experiment_helpers import TEST_LIMITS
 
 from pcnl_rig.config import RigConfig
 from pcnl_rig.experiment.index import read_index

@@ -1,0 +1,69 @@
+"""Helpers shared by the experiment tests (a uniquely named module: every test directory has its own conftest)."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from pcnl_rig.config import LimitsConfig
+
+ROOT = Path(__file__).resolve().parents[2]
+DEPTH_PROTOCOL = ROOT / "protocols" / "thesis-depth-series.toml"
+
+#: A rig whose stale-stream limit allows the fast protocol's 1 s.
+TEST_LIMITS = LimitsConfig(force_stale_s=1.0)
+
+
+def fast_protocol_dict() -> dict[str, Any]:
+    """The thesis' depth series, shrunk to run in a few seconds: 10/15/20 mm at 40 mm/s, short waits."""
+    data = copy.deepcopy(tomllib.loads(DEPTH_PROTOCOL.read_text(encoding="utf-8")))
+    data["protocol"]["name"] = "fast-test-series"
+    data["approach"].update(clearance_mm=15.0, standoff_mm=5.0, speed_mm_s=150.0, acceleration_mm_s2=1500.0,
+                            settle_s=0.05)
+    data["zeroing"]["samples"] = 10
+    data["insertion"].update(speed_mm_s=40.0, acceleration_mm_s2=1500.0, dwell_s=0.1)
+    data["retraction"].update(speed_mm_s=150.0, acceleration_mm_s2=1500.0)
+    data["series"].update(speeds_mm_s=[40.0], depths_mm=[10.0, 15.0, 20.0])
+    # Generous stale limits: the test machine is shared and busy; a real stall is indefinite and still trips them.
+    data["limits"].update(force_stale_s=1.0, robot_stale_s=1.0)
+    return data
+
+
+
+def write_protocol(tmp_path: Path, data: dict[str, Any]) -> Path:
+    """Write a protocol mapping as TOML (a tiny writer: the protocol uses tables, arrays of tables and scalars)."""
+    lines: list[str] = []
+
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace('"', '\\"') + '"'
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+
+    def table(prefix: str, t: dict[str, Any], header: str) -> None:
+        lines.append(header)
+        sub = []
+        for k, v in t.items():
+            if isinstance(v, dict):
+                sub.append((k, v))
+            else:
+                lines.append(f"{k} = {value(v)}")
+        for k, v in sub:
+            table(f"{prefix}.{k}", v, f"[{prefix}.{k}]")
+
+    for key, v in data.items():
+        if isinstance(v, dict):
+            table(key, v, f"[{key}]")
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                table(key, item, f"[[{key}]]")
+        else:
+            lines.insert(0, f"{key} = {value(v)}")
+    path = tmp_path / "p.toml"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
