@@ -367,6 +367,10 @@ class RTDEClient:
                     return
                 log.warning("RTDE at %s: link lost (%s)", self.address, err)
             self._connected.clear()
+            old, self._sock = self._sock, None
+            if old is not None:
+                with contextlib.suppress(OSError):
+                    old.close()
             if self._closing.is_set():
                 return
             self._set_stale(True)
@@ -444,6 +448,11 @@ class RTDEClient:
                     return
                 delay = min(1.0, delay * 2)
                 continue
+            if self._closing.is_set():  # close() ran while we were reconnecting
+                with contextlib.suppress(OSError):
+                    if self._sock is not None:
+                        self._sock.close()
+                return
             self.reconnects += 1
             self.clock.reset()  # the controller may have restarted: its uptime no longer maps the same way
             self._block_best = None
