@@ -339,14 +339,14 @@ class Runner:
             except SafetyTrip as trip_err:
                 self._after_trip(trial, rec, result, trip_err)
             except (Interrupted, KeyboardInterrupt):
-                self._stop_quietly()
+                self._stop_and_settle()  # motion first: the file closes with the arm at rest in it
                 result.status, result.reason = "abort", "interrupted by the operator (Ctrl-C)"
                 result.retracted = False
                 rec.event("command", "stop", trial=trial.index, reason=result.reason)
                 rec.stop("abort", result.reason)
                 raise
             except BaseException as err:
-                self._stop_quietly()
+                self._stop_and_settle()
                 result.status, result.reason = "fail", f"{type(err).__name__}: {err}"
                 result.retracted = False
                 rec.stop("fail", result.reason)
@@ -530,6 +530,14 @@ class Runner:
         finally:
             self.monitor.limits = protocol_limits
         return True
+
+    def _stop_and_settle(self) -> None:
+        """Stop, then wait (bounded) for the arm to be at rest, never raising: used on the way out."""
+        self._stop_quietly()
+        try:
+            self._wait_still(STOP_SETTLE_TIMEOUT_S)
+        except Exception as err:  # a broken link must not mask the error that brought us here
+            log.error("waiting for the arm to stop failed: %s", err)
 
     def _stop_quietly(self) -> None:
         if not hasattr(self, "rig"):

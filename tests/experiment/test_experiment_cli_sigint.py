@@ -1,0 +1,92 @@
+"""`pcnl-rig run` as a process against `pcnl-rig sim serve` as another: a real Ctrl-C (SIGINT, twice) from outside.
+
+The run must stop the arm, close its files with an ``abort`` run_stop, and exit non-zero; the second Ctrl-C must not
+cut that short.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from experiment_helpers import fast_protocol_dict, write_protocol
+
+from pcnl_rig.config import load_rig, rig_to_toml
+from pcnl_rig.recording.loader import RunLoadError, load_run
+
+pytestmark = [pytest.mark.timeout(120), pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")]
+
+PCNL = [sys.executable, "-m", "pcnl_rig.cli"]
+
+
+def _wait_for(pred: object, timeout_s: float, what: str) -> None:
+    """Poll ``pred()`` until true; the timeout only bounds a hang."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():  # type: ignore[operator]
+            return
+        time.sleep(0.05)  # polling a file another process writes: there is no event to wait on
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _inserting(out: Path) -> bool:
+    files = list(out.glob("*/trial_001_*.mcap"))
+    if not files:
+        return False
+    try:
+        run = load_run(files[0], topics=["/experiment/events"])
+    except RunLoadError:
+        return False
+    ev = run.topics.get("/experiment/events")
+    return ev is not None and "insert" in set(ev["name"])
+
+
+def test_sigint_twice_aborts_cleanly(tmp_path: Path) -> None:
+    serve = subprocess.Popen([*PCNL, "sim", "serve", "--rig-out", str(tmp_path / "sim.toml")],
+                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert serve.stdout is not None
+        json.loads(serve.stdout.readline())  # the first line says where the doubles serve: they are up
+        rig = load_rig(tmp_path / "sim.toml")
+        # Separate processes on a busy test machine: relax the stale-stream rules as the demo does.
+        rig = rig.model_copy(update={
+            "robot": rig.robot.model_copy(update={"watchdog_min_hz": 2.0, "stale_cycles": 125}),
+            "limits": rig.limits.model_copy(update={"force_stale_s": 1.0})})
+        rig_path = tmp_path / "rig.toml"
+        rig_path.write_text(rig_to_toml(rig), encoding="utf-8")
+        data = fast_protocol_dict()
+        data["series"]["depths_mm"] = [60.0]
+        data["insertion"]["speed_mm_s"] = 20.0  # 3 s of insertion: time to interrupt it
+        protocol = write_protocol(tmp_path, data)
+        out = tmp_path / "runs"
+        run = subprocess.Popen([*PCNL, "run", str(protocol), "--rig", str(rig_path), "--operator", "T. Tech",
+                                "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            _wait_for(lambda: _inserting(out) or run.poll() is not None, 60.0, "the insertion to start")
+            assert run.poll() is None, run.communicate()
+            run.send_signal(signal.SIGINT)
+            run.send_signal(signal.SIGINT)
+            _, err = run.communicate(timeout=60)
+        finally:
+            if run.poll() is None:
+                run.kill()
+        assert run.returncode == 2, err
+        series_dir = next(out.iterdir())
+        series = load_run(series_dir / "series.mcap")
+        assert series.status == "abort" and "Ctrl-C" in str(series.metadata["run_stop"]["reason"])
+        trial = load_run(next(series_dir.glob("trial_001_*.mcap")))
+        assert trial.status == "abort" and not trial.crashed
+        state = trial["/ur/state"]
+        assert abs(float(state["tcp_speed.2"].iloc[-1])) < 1e-4  # the arm was at rest when the file closed
+        depth = trial["/needle"]["depth_mm"]
+        assert depth.max() < 55.0  # stopped short of the 60 mm target
+        assert "Ctrl-C" in err
+    finally:
+        os.kill(serve.pid, signal.SIGTERM)
+        serve.wait(timeout=30)
