@@ -51,6 +51,8 @@ ARRIVAL_TOLERANCE_MM = 2.0
 STOP_SETTLE_TIMEOUT_S = 2.0
 
 RecorderFactory = Callable[..., Recorder]
+#: run_info keys the runner records under their own names (or, for the protocol's bytes, as an attachment).
+_START_KEYS = frozenset({"protocol_bytes", "protocol_path", "operator", "notes"})
 
 
 @dataclass
@@ -587,6 +589,8 @@ class Runner:
             "rig": self.config.model_dump(),
             "devices": self.rig.identity if hasattr(self, "rig") else {},
             "series_dir": str(self.out_dir),
+            # Anything else the caller recorded (model preset, seed, rig file path …), protocol bytes excepted.
+            **{k: v for k, v in self.info.items() if k not in _START_KEYS and isinstance(v, (str, int, float, bool))},
         }
 
     def _series_start(self) -> dict[str, object]:
