@@ -312,3 +312,18 @@ def test_unreachable_target_stops_the_program_with_a_message(ur5: UR5, double: U
     with pytest.raises(DeviceFault, match="out of reach"):
         ur5.move_linear(Pose(1.5, 0.0, 0.3, 3.14159, 0.0, 0.0), 0.1, 1.0)
     assert not double.is_moving
+
+
+def test_the_tools_tcp_offset_becomes_the_controllers_tcp() -> None:
+    from pcnl_rig.config import ToolConfig
+
+    # The installation's TCP is the bare flange; the rig file's tool puts the needle tip 200 mm out.
+    with URControllerDouble(frequency_hz=500.0, tcp_offset=(0.0,) * 6) as d:
+        flange = d.tcp_pose
+        tool = ToolConfig(tcp_offset=(0.0, 0.0, 0.2, 0.0, 0.0, 0.0))
+        with make_ur5(d, tool=tool) as ur:
+            s = ur.latest_state
+            assert s is not None
+            # Needle pointing down: the tip is 200 mm below the flange.
+            assert np.allclose(s.tcp_pose.position, flange.position + flange.tool_z() * 0.2, atol=1e-9)
+            assert np.allclose(ur.forward_kinematics(s.q).position, s.tcp_pose.position, atol=1e-9)

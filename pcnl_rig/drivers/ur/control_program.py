@@ -39,6 +39,8 @@ class ProgramLayout:
 
     register_base: int = 24
     watchdog_hz: float = 10.0
+    #: Flange → needle tip, set as the controller's TCP when the program starts (None: keep the installation's).
+    tcp_offset: tuple[float, float, float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if not 0 <= self.register_base <= 48 - N_INPUT_DOUBLES:
@@ -46,6 +48,9 @@ class ProgramLayout:
                               f"(the program uses {N_INPUT_DOUBLES} double registers from the base)")
         if not 0 < self.watchdog_hz <= 500:
             raise ConfigError(f"watchdog_hz = {self.watchdog_hz}: allowed > 0 and ≤ 500")
+        if self.tcp_offset is not None and (len(self.tcp_offset) != 6 or
+                                            any(abs(v) > 1.0 or v != v for v in self.tcp_offset[:3])):
+            raise ConfigError(f"tcp_offset = {self.tcp_offset}: 6 numbers, positions within ±1 m")
 
     @property
     def watchdog_variable(self) -> str:
@@ -68,7 +73,11 @@ def template() -> str:
 
 def render(layout: ProgramLayout) -> str:
     """The program ready to send: placeholders filled, ending with a newline."""
+    set_tcp = ""
+    if layout.tcp_offset is not None:
+        set_tcp = f"  set_tcp(p[{', '.join(repr(float(v)) for v in layout.tcp_offset)}])"
     text = (template().replace("{{REGISTER_BASE}}", str(layout.register_base))
+            .replace("{{SET_TCP}}", set_tcp)
             .replace("{{WATCHDOG_VARIABLE}}", layout.watchdog_variable)
             .replace("{{WATCHDOG_HZ}}", repr(float(layout.watchdog_hz))))
     if "{{" in text:
@@ -77,6 +86,7 @@ def render(layout: ProgramLayout) -> str:
 
 
 _BASE_RE = re.compile(r"^\s*global BASE = (\d+)\s*$", re.M)
+_TCP_RE = re.compile(r"^\s*set_tcp\(p\[([^\]]*)\]\)\s*$", re.M)
 _WATCHDOG_RE = re.compile(r'rtde_set_watchdog\("([a-z_0-9]+)", ([0-9.]+), "(stop|pause|ignore)"\)')
 
 
@@ -88,4 +98,10 @@ def parse_layout(program: str) -> ProgramLayout | None:
     wd = _WATCHDOG_RE.search(program)
     if base is None or wd is None:
         return None
-    return ProgramLayout(int(base.group(1)), float(wd.group(2)))
+    tcp = _TCP_RE.search(program)
+    offset = None
+    if tcp is not None:
+        values = tuple(float(v) for v in tcp.group(1).split(","))
+        if len(values) == 6:
+            offset = values
+    return ProgramLayout(int(base.group(1)), float(wd.group(2)), offset)

@@ -61,7 +61,8 @@ class UR5:
     :param register_base: first RTDE register the control program uses (24 = upper range).
     :param watchdog_min_hz: the program stops the arm if the inputs are updated less often.
     :param power_on: power on and release the brakes when connecting (the arm must be clear).
-    :param tool: the mounted tool; its TCP offset is used by :meth:`forward_kinematics`.
+    :param tool: the mounted tool: its TCP offset is set as the controller's TCP by the control program and used by
+        :meth:`forward_kinematics` (without a tool the installation's TCP is kept and assumed to be the default).
     """
 
     def __init__(self, host: str = "127.0.0.1", *, rtde_port: int = 30004, dashboard_port: int = 29999,
@@ -69,7 +70,9 @@ class UR5:
                  watchdog_min_hz: float = 10.0, connect_timeout_s: float = 5.0, stale_cycles: int = 10,
                  power_on: bool = False, tool: ToolConfig | None = None) -> None:
         self.host = host
-        self.layout = cp.ProgramLayout(register_base, watchdog_min_hz)
+        # Given a tool, the program sets it as the controller's TCP: the rig file is then the one place the needle
+        # tip is defined, whatever the pendant's installation says.
+        self.layout = cp.ProgramLayout(register_base, watchdog_min_hz, tool.tcp_offset if tool else None)
         self.frequency_hz = frequency_hz
         self.connect_timeout_s = connect_timeout_s
         self.power_on = power_on

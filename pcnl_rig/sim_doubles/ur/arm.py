@@ -148,6 +148,14 @@ class SimArm:
         self._start(LinearMove(self.pos.copy(), self.rot.copy(), t1[:3, 3].copy(), t1[:3, :3].copy(), a, v,
                                self.speed.copy()))
 
+    def set_tcp(self, offset: tuple[float, ...]) -> None:
+        """``set_tcp``: the flange stays where it is; the reported TCP moves to the new offset."""
+        self.kin = UR5Kinematics(offset)
+        tcp = self.kin.forward_matrix(self.q)
+        self.pos = tcp[:3, 3].copy()
+        self.rot = tcp[:3, :3].copy()
+        self._pose = None
+
     def _reachable(self, target: Pose, what: str) -> bool:
         """Whether the arm can reach ``target``; if not, the program stops with an error, as on the robot."""
         try:

@@ -35,6 +35,8 @@ class ControlProgram:
 
     def _start(self, arm: SimArm) -> None:
         b = self.layout.register_base
+        if self.layout.tcp_offset is not None:
+            arm.set_tcp(self.layout.tcp_offset)
         arm.watchdog = (self.layout.watchdog_variable, self.layout.watchdog_hz, "stop")
         # Arming counts as an update: the host gets one watchdog period from the program start.
         arm.input_updated[self.layout.watchdog_variable] = arm.t
