@@ -43,7 +43,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except RigError as err:
         # Expected mistakes and faults: a message for the person at the rig, no traceback.
-        stderr_console.print(f"[bold red]error:[/] {err}", markup=True, highlight=False)
+        from rich.markup import escape
+
+        # Escape the message: rig and protocol errors quote TOML tables like [robot] that rich would eat as markup.
+        stderr_console.print(f"[bold red]error:[/] {escape(str(err))}", markup=True, highlight=False)
         return EXIT_ERROR
     except KeyboardInterrupt:
         stderr_console.print("interrupted")

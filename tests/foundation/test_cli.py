@@ -58,7 +58,7 @@ def test_rig_errors_print_a_message_not_a_traceback(tmp_path: object, capsys: py
     def boom(_: object) -> int:
         from pcnl_rig.errors import ConfigError
 
-        raise ConfigError("rig.toml: field 'robot.host' = '': required")
+        raise ConfigError("rig.toml: [robot] field 'robot.host' = '': required")
 
     args = parser.parse_args(["demo"])
     args.func = boom
@@ -72,7 +72,7 @@ def test_rig_errors_print_a_message_not_a_traceback(tmp_path: object, capsys: py
         cli.build_parser = original
     err = capsys.readouterr().err
     assert code == 2
-    assert "robot.host" in err and "Traceback" not in err
+    assert "[robot]" in err and "robot.host" in err and "Traceback" not in err
 
 
 class _FixedParser:
