@@ -275,9 +275,17 @@ def test_bad_motion_arguments_are_refused_before_anything_moves(ur5: UR5, double
 
 
 def test_scheduled_faults_are_seeded_and_survivable() -> None:
-    faults = URFaults(late_probability=0.05, late_max_cycles=3)
+    faults = URFaults(late_probability=0.05, late_max_cycles=3, jitter_s=0.001)
     with URControllerDouble(frequency_hz=500.0, faults=faults, seed=3) as d, make_ur5(d) as ur:
+        states: list[RobotState] = []
+        ur.subscribe(states.append)
         assert ur.insert(0.01, 0.02, 0.5).completed
+        stamps = np.array([s.controller_time_s for s in states])
+        # Late packages arrive late but in order, and none is lost.
+        assert np.all(np.diff(stamps) > 0)
+        assert round((stamps[-1] - stamps[0]) * 500) + 1 - len(stamps) <= d.overruns
+        late = np.diff([s.t_mono_ns for s in states])
+        assert late.max() > 3e6  # some really were held back (2 ms cycles)
 
 
 def test_stop_falls_back_to_the_dashboard_when_rtde_is_down(double: URControllerDouble) -> None:

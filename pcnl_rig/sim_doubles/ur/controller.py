@@ -283,6 +283,8 @@ class URControllerDouble:
             values = self._values(arm, cycle)
             messages: list[TextMessage] = list(arm.messages)
             arm.messages.clear()
+        if self.faults.jitter_s > 0:
+            time.sleep(self._rng.uniform(0.0, min(self.faults.jitter_s, 0.9 / self.frequency_hz)))
         hold = 0
         if self.faults.late_probability > 0 and self._rng.random() < self.faults.late_probability:
             hold = self._rng.randint(1, max(1, self.faults.late_max_cycles))

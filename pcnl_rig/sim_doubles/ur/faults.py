@@ -12,6 +12,8 @@ class URFaults:
     :param late_probability: chance that a data package is held back (delivered with a later one, as a busy
         network or controller does); seeded by the double's ``seed``.
     :param late_max_cycles: the most cycles a held-back package waits.
+    :param jitter_s: each cycle's packages go out up to this much after their deadline (uniform, seeded; keep it
+        below one cycle).
     :param drop_connection_at_s: close every client connection once, at this time.
     :param stall_at_s: stop sending data packages at this time (connections stay open) ...
     :param stall_s: ... for this long.
@@ -24,6 +26,7 @@ class URFaults:
 
     late_probability: float = 0.0
     late_max_cycles: int = 3
+    jitter_s: float = 0.0
     drop_connection_at_s: float | None = None
     stall_at_s: float | None = None
     stall_s: float = 1.0
