@@ -314,6 +314,8 @@ def test_emergency_stop_during_a_move_is_reported() -> None:
             ur.insert(0.05, 0.01, 0.5)
         assert not d.is_moving
         assert ur.latest_state is not None and ur.latest_state.emergency_stopped
+        with pytest.raises(DeviceFault, match="not a protective stop"):
+            ur.recover_protective_stop()
 
 
 def test_unreachable_target_stops_the_program_with_a_message(ur5: UR5, double: URControllerDouble) -> None:

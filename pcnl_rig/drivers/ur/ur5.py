@@ -442,6 +442,10 @@ class UR5:
         :raises RigTimeoutError: still locked after ``timeout``.
         """
         deadline = time.monotonic() + timeout
+        safety = self.dashboard.safety_mode()
+        if safety in (SafetyMode.ROBOT_EMERGENCY_STOP, SafetyMode.SYSTEM_EMERGENCY_STOP):
+            raise DeviceFault(f"UR at {self.host}: {safety.name}: an emergency stop is not a protective stop; release "
+                              f"the e-stop button, power on and release the brakes, then connect again")
         with contextlib.suppress(DeviceFault):
             self.dashboard.close_safety_popup()
         while self.dashboard.safety_mode() == SafetyMode.PROTECTIVE_STOP:
