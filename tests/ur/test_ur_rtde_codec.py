@@ -7,6 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from pcnl_rig.drivers.ur import rtde_codec as c
+from pcnl_rig.drivers.ur.rtde_variables import OUTPUT_VARIABLES
 from pcnl_rig.errors import DecodeError, ProtocolError
 
 OUT_NAMES = ("timestamp", "actual_TCP_pose", "robot_mode")
@@ -134,3 +135,50 @@ def test_text_message_round_trip(message: str, source: str, level: int, version:
     assert back.message == msg.message and back.level == level
     if version == 2:
         assert back.source == msg.source
+
+
+_NAMES = st.lists(st.sampled_from(sorted(OUTPUT_VARIABLES)), min_size=1, max_size=30)
+
+
+@given(_NAMES, st.floats(1.0, 500.0), st.sampled_from([1, 2]))
+def test_setup_requests_round_trip(names: list[str], freq: float, version: int) -> None:
+    out = c.SetupOutputs(tuple(names), freq if version == 2 else None)
+    ((t, p),) = c.Framer().feed(c.encode(out, version))
+    assert c.decode_from_client(t, p, version) == out
+    inp = c.SetupInputs(tuple(names))
+    ((t, p),) = c.Framer().feed(c.encode(inp, version))
+    assert c.decode_from_client(t, p, version) == inp
+
+
+@given(st.lists(st.sampled_from([*sorted(c.TYPES), c.NOT_FOUND, c.IN_USE]), min_size=1, max_size=30),
+       st.integers(0, 255))
+def test_setup_replies_round_trip(types: list[str], rid: int) -> None:
+    for kind in (c.CONTROL_PACKAGE_SETUP_OUTPUTS, c.CONTROL_PACKAGE_SETUP_INPUTS):
+        reply = c.SetupReply(kind, rid, tuple(types))
+        ((t, p),) = c.Framer().feed(c.encode(reply))
+        assert c.decode_from_controller(t, p) == reply
+    v1 = c.SetupReply(c.CONTROL_PACKAGE_SETUP_OUTPUTS, None, tuple(types))
+    ((t, p),) = c.Framer().feed(c.encode(v1, 1))
+    assert c.decode_from_controller(t, p, 1) == v1
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1),
+       st.integers(0, 65535), st.booleans())
+def test_small_messages_round_trip(a: int, b: int, d: int, e: int, version: int, ok: bool) -> None:
+    for msg, decode in ((c.URControlVersion(a, b, d, e), c.decode_from_controller),
+                        (c.RequestProtocolVersion(version), c.decode_from_client),
+                        (c.ProtocolVersionReply(ok), c.decode_from_controller),
+                        (c.ControlReply(c.CONTROL_PACKAGE_START, ok), c.decode_from_controller),
+                        (c.ControlReply(c.CONTROL_PACKAGE_PAUSE, ok), c.decode_from_controller),
+                        (c.GetURControlVersion(), c.decode_from_client), (c.Start(), c.decode_from_client),
+                        (c.Pause(), c.decode_from_client)):
+        ((t, p),) = c.Framer().feed(c.encode(msg))  # type: ignore[arg-type]
+        assert decode(t, p) == msg
+
+
+def test_truncated_payloads_are_decode_errors() -> None:
+    for t, p in ((ord("V"), b""), (ord("v"), b"\x00" * 15), (ord("O"), b""), (ord("S"), b""), (ord("M"), b"\x05ab")):
+        with pytest.raises(DecodeError):
+            c.decode_from_controller(t, p)
+    with pytest.raises(DecodeError):
+        c.decode_from_client(ord("O"), b"\x00" * 7)
