@@ -44,6 +44,7 @@ def test_power_cycle_changes_modes(double: URControllerDouble) -> None:
         assert dash.program_state()[0] == "PAUSED"
         dash.stop()
         assert not dash.running()
+        assert dash.safety_status() == SafetyMode.NORMAL
 
 
 def test_refusals_raise_with_the_controllers_words(double: URControllerDouble) -> None:

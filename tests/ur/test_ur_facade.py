@@ -337,3 +337,23 @@ def test_the_tools_tcp_offset_becomes_the_controllers_tcp() -> None:
             # Needle pointing down: the tip is 200 mm below the flange.
             assert np.allclose(s.tcp_pose.position, flange.position + flange.tool_z() * 0.2, atol=1e-9)
             assert np.allclose(ur.forward_kinematics(s.q).position, s.tcp_pose.position, atol=1e-9)
+
+
+def test_waiting_inside_a_state_callback_is_refused(ur5: UR5) -> None:
+    from pcnl_rig.errors import RigError
+
+    errors: list[Exception] = []
+    done = threading.Event()
+
+    def callback(s: RobotState) -> None:
+        if done.is_set():
+            return
+        try:
+            ur5.wait_motion_done(1.0)
+        except RigError as err:
+            errors.append(err)
+        done.set()
+
+    ur5.subscribe(callback)
+    assert done.wait(5)
+    assert errors and "state callback" in str(errors[0])

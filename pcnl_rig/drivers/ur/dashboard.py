@@ -158,6 +158,11 @@ class DashboardClient:
         reply = self._expect("safetymode", "Safetymode:")
         return _enum(SafetyMode, reply.split(":", 1)[1], reply)
 
+    def safety_status(self) -> SafetyMode:
+        """``safetystatus`` (5.4 and later; finer than ``safetymode``)."""
+        reply = self._expect("safetystatus", "Safetystatus:")
+        return _enum(SafetyMode, reply.split(":", 1)[1], reply)
+
     def is_in_remote_control(self) -> bool:
         """True in remote control; always True on controllers before 5.6 (no local/remote distinction)."""
         reply = self.command("is in remote control").lower()

@@ -174,6 +174,10 @@ class RTDEClient:
         if reply.kind != kind or not reply.accepted:
             raise DeviceFault(f"RTDE at {self.address}: the controller refused {type(msg).__name__}")
 
+    def on_receive_thread(self) -> bool:
+        """True when called from this client's receive thread (i.e. from inside a package callback)."""
+        return self._thread is not None and threading.current_thread() is self._thread
+
     @property
     def connected(self) -> bool:
         return self._connected.is_set()

@@ -407,6 +407,10 @@ class UR5:
 
     def _wait(self, pred: Callable[[RobotState], bool], timeout: float, what: str,
               check_program: bool = True, check_safety: bool = True) -> RobotState:
+        if self.rtde.on_receive_thread():
+            # The state this wait needs arrives on this very thread: it would hang until the timeout.
+            raise RigError("UR5: cannot wait for motion inside a state callback (it runs on the RTDE receive "
+                           "thread); call stop() there, and wait from another thread")
         deadline = time.monotonic() + timeout
         with self._cond:
             while True:
