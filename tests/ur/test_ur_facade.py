@@ -71,9 +71,11 @@ def test_stop_latency_and_deceleration(ur5: UR5, double: URControllerDouble) -> 
     latency_s = (first_slower.t_mono_ns - t_stop) / 1e9
     # A few 2 ms cycles on a quiet machine; generous here because the test machine is shared.
     assert latency_s < 0.25
-    # It decelerated at the commanded rate: from 50 mm/s at 2 m/s² takes 25 ms of controller time.
-    rest = next(s for s in after if _speed(s) == 0.0)
-    assert rest.controller_time_s - first_slower.controller_time_s == pytest.approx(0.025, abs=0.005)
+    # It decelerated at the commanded rate (speed against controller time: exact even if the double skipped cycles).
+    ramp = [(s.controller_time_s, _speed(s)) for s in after if 0.0 < _speed(s) < 0.0499]
+    assert len(ramp) >= 2
+    slope = np.polyfit([t for t, _ in ramp], [v for _, v in ramp], 1)[0]
+    assert slope == pytest.approx(-2.0, rel=0.02)
     assert _speed(done) == 0.0 and not double.is_moving
 
 
