@@ -51,6 +51,10 @@ class SegmentOptions:
     #: ``knee_window_mm`` (None: drops only).  Some tissue (the liver insertions) gives way without a drop.
     knee_ratio: float | None = None
     knee_window_mm: float = 1.0
+    #: Depth at which the tip meets the surface, when the run's depth is registered to it (a rig run's ``/needle``
+    #: depth is measured from the gel surface: 0).  None: find contact from the force (imported data, whose
+    #: displacement has an arbitrary origin).
+    surface_depth_mm: float | None = None
 
 
 @dataclass(frozen=True)
@@ -225,16 +229,24 @@ def segment(trace: NeedleTrace, options: SegmentOptions | None = None) -> Segmen
     base_samples = trace.force_n[:first_move] if first_move >= 10 else trace.force_n[: max(10, min(50, n // 50))]
     baseline = float(np.median(base_samples))
     noise = float(np.std(base_samples))
-    contact_thr = max(opt.contact_threshold_n, 6.0 * noise)
-    above = np.flatnonzero(f[first_move:end + 1] - baseline > contact_thr)
-    if above.size == 0:
-        raise RigError(f"{trace.name}: the force never rises {contact_thr:.3g} N above its baseline during the "
-                       "insertion: no tissue contact found")
-    contact = first_move + int(above[0])
+    # The thresholds apply to the smoothed force, so they scale with the noise left after smoothing.
+    smoothed_noise = float(np.std(moving_average(base_samples, smooth_n))) if base_samples.size > smooth_n else noise
+    if opt.surface_depth_mm is not None:
+        reached = np.flatnonzero(trace.depth_mm[first_move:end + 1] >= opt.surface_depth_mm)
+        if reached.size == 0:
+            raise RigError(f"{trace.name}: the tip never reaches the surface (depth {opt.surface_depth_mm:g} mm)")
+        contact = first_move + int(reached[0])
+    else:
+        contact_thr = max(opt.contact_threshold_n, 6.0 * smoothed_noise)
+        above = np.flatnonzero(f[first_move:end + 1] - baseline > contact_thr)
+        if above.size == 0:
+            raise RigError(f"{trace.name}: the force never rises {contact_thr:.3g} N above its baseline during the "
+                           "insertion: no tissue contact found")
+        contact = first_move + int(above[0])
 
     dt_mm = speed / trace.sample_rate_hz  # travel per sample while advancing
     window = round(opt.puncture_window_mm / max(dt_mm, 1e-9))
-    drop = max(opt.puncture_drop_n, 6.0 * noise)
+    drop = max(opt.puncture_drop_n, 6.0 * smoothed_noise)
     found = [_refine_peak(p, trace, smooth_n) for p in
              find_punctures(f, trace.depth_mm, trace.t_s, contact, end + 1, drop, window)]
     # The force also falls when the arm decelerates at the end of the stroke; that is not a puncture.

@@ -63,11 +63,12 @@ def velocity_from_depth(t_s: np.ndarray, depth_mm: np.ndarray, window_s: float =
     n = t_s.size
     if n < 2:
         return np.zeros(n)
-    dt = float(np.median(np.diff(t_s))) if n > 1 else 1.0
-    half = max(1, round(window_s / max(dt, 1e-9) / 2))
-    idx = np.arange(n)
-    lo = np.clip(idx - half, 0, n - 1)
-    hi = np.clip(idx + half, 0, n - 1)
+    # The window is taken in time, not in samples: rig samples arrive with jitter and in bursts (a serial read can
+    # deliver several frames at once), where a fixed sample count would span a varying, sometimes tiny, time.
+    dt = float(np.median(np.diff(t_s)))
+    half_s = max(window_s / 2, dt)
+    lo = np.clip(np.searchsorted(t_s, t_s - half_s, side="left"), 0, n - 1)
+    hi = np.clip(np.searchsorted(t_s, t_s + half_s, side="right") - 1, 0, n - 1)
     span = t_s[hi] - t_s[lo]
     with np.errstate(invalid="ignore", divide="ignore"):
         v = np.where(span > 0, (depth_mm[hi] - depth_mm[lo]) / span, 0.0)
