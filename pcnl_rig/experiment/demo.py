@@ -98,7 +98,7 @@ def run_demo(out_dir: Path, *, protocol_path: Path = DEMO_PROTOCOL, model: str =
             runner = Runner(lambda: connect_rig(rig), plan, directory, info, config=rig, progress=sink,
                             predictor=predictor)
             result = runner.run()
-    report = write_series_report(result, runner.curves, directory / "report")
+    report = write_series_report(result, params, directory / "report")
     console.print(summary_table(result))
     console.print(f"recordings: {directory}\nreport: {report} (one measured-versus-model PNG per trial)")
     return DemoResult(result, report, time.monotonic() - t0)

@@ -23,10 +23,14 @@ def test_demo_runs_series_and_writes_report(tmp_path: Path) -> None:
     assert result.series.status == "success", result.series.reason
     rows = read_index(result.series.index_path)
     assert [r["status"] for r in rows] == ["success", "success"]
+    page = result.report.read_text(encoding="utf-8")
+    # Self-contained: one embedded plot per trial plus the series summary, nothing fetched from elsewhere.
+    assert page.count("data:image/png;base64,") >= len(result.series.trials) + 1
+    assert "src=\"http" not in page
     for t in result.series.trials:
         png = result.report.parent / f"{t.trial.slug}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-        assert png.name in result.report.read_text(encoding="utf-8")
+        assert f'id="{t.trial.slug}"' in page  # a section per trial, with its measured-vs-model plot
         run = load_run(t.path)
         # The model's curve is recorded beside the measurement, aligned with the insertion.
         pred = run["/model/prediction"]
