@@ -98,7 +98,8 @@ class Pose:
     def translated(self, delta_m: np.ndarray | list[float]) -> Pose:
         """The same orientation, moved by ``delta_m`` (base frame)."""
         d = np.asarray(delta_m, dtype=float)
-        return Pose(self.x + d[0], self.y + d[1], self.z + d[2], self.rx, self.ry, self.rz)
+        # Plain floats, not numpy scalars: poses are formatted into URScript and JSON.
+        return Pose(float(self.x + d[0]), float(self.y + d[1]), float(self.z + d[2]), self.rx, self.ry, self.rz)
 
     def along_tool_z(self, distance_m: float) -> Pose:
         """The pose moved ``distance_m`` along its own tool z axis (what ``pose_trans(p, p[0,0,d,0,0,0])`` gives)."""

@@ -48,7 +48,7 @@ def test_a_command_that_is_not_built_says_so_and_exits_non_zero(capsys: pytest.C
     args = parser.parse_args([])
     from pcnl_rig.errors import NotBuiltError
 
-    with pytest.raises(NotBuiltError, match="not built yet.*issue 99"):
+    with pytest.raises(NotBuiltError, match=r"not built yet.*issue 99"):
         args.func(args)
 
 

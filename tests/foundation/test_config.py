@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from pydantic import ValidationError
 
 from pcnl_rig.config import RigConfig, load_rig, rig_to_toml
 from pcnl_rig.errors import ConfigError, RigError
@@ -25,7 +26,7 @@ def test_example_rig_file_loads_into_typed_immutable_objects() -> None:
     assert rig.ft300.port == "/dev/ttyUSB0"
     assert rig.limits.workspace.z == (-0.2, 0.9)
     assert len(rig.tool.tcp_offset) == 6
-    with pytest.raises(Exception):
+    with pytest.raises(ValidationError, match="frozen"):
         rig.robot.host = "10.0.0.1"  # type: ignore[misc]
 
 
@@ -86,7 +87,7 @@ def test_inverted_workspace_is_refused(tmp_path: Path) -> None:
 
 
 def test_wrong_vector_length_is_refused(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="tool.tcp_offset"):
+    with pytest.raises(ConfigError, match=r"tool\.tcp_offset"):
         load_rig(write(tmp_path, "[tool]\ntcp_offset = [0.0, 0.0, 0.2]\n"))
 
 

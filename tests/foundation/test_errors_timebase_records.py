@@ -78,6 +78,7 @@ def test_rotvec_matrix_round_trip_and_tool_axis() -> None:
     assert np.allclose(down.tool_z(), [0.0, 0.0, -1.0])
     moved = down.along_tool_z(0.05)
     assert moved.z == pytest.approx(0.25)
+    assert type(moved.x) is float and repr(moved.z).startswith("0.2")  # formats cleanly into URScript
     v = np.array([0.3, -1.1, 0.4])
     assert np.allclose(matrix_to_rotvec(rotvec_to_matrix(v)), v)
     x, y, z, w = down.quaternion_xyzw()
