@@ -42,15 +42,10 @@ def _stats(name: str, values_ms: list[float]) -> None:
           f"max={v.max():.3f} ms")
 
 
-def _relaxed(rig: Any) -> Any:
-    robot = rig.robot.model_copy(update={"watchdog_min_hz": 2.0, "stale_cycles": 125})
-    return rig.model_copy(update={"robot": robot})
-
-
 def latency_many(samples: int) -> None:
     print(f"1. stop latency, force sample receipt → stop() written, {samples} trips (every sample crosses):")
     with SimRig(seed=0) as sim:
-        rig = _relaxed(sim.rig)
+        rig = sim.rig
         with connect_rig(rig) as r:
             latencies: list[float] = []
             done = threading.Event()
@@ -94,11 +89,8 @@ def real_trips(n: int) -> None:
     data["series"].update(speeds_mm_s=[20.0], depths_mm=[40.0], repeats=n, on_trip="continue")
     protocol = protocol_from_dict(data, "<benchmark protocol>")
     scene = GelScene.from_sites([s.surface for s in protocol.sites])
-    from pcnl_rig.config import LimitsConfig
-
-    with SimRig(scene, params=_stiff_gel(), seed=1, limits=LimitsConfig(force_stale_s=1.0)) as sim, \
-            tempfile.TemporaryDirectory() as tmp:
-        rig = _relaxed(sim.rig)
+    with SimRig(scene, params=_stiff_gel(), seed=1) as sim, tempfile.TemporaryDirectory() as tmp:
+        rig = sim.rig
         plan = build_plan(protocol, rig, start=sim.home_pose())
         result = Runner(lambda: connect_rig(rig), plan, Path(tmp) / "s", {"operator": "benchmark"},
                         config=rig).run()

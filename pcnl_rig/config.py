@@ -101,6 +101,8 @@ class LimitsConfig(FrozenModel):
     max_acceleration_mm_s2: float = Field(default=2000.0, gt=0, le=10000)
     #: A force stream with no sample for this long trips the run (s).
     force_stale_s: float = Field(default=0.1, gt=0, le=5)
+    #: A robot state stream with no package for this long trips the run (s).
+    robot_stale_s: float = Field(default=0.1, gt=0, le=5)
     workspace: Workspace = Workspace()
 
 

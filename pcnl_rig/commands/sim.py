@@ -77,7 +77,12 @@ def serve_forever(args: argparse.Namespace) -> int:
         ft300_options=ft300_options,
     ) as sim:
         info = sim.addresses.as_dict()
-        rig_text = rig_to_toml(sim.rig)
+        rig_text = (
+            "# A rig file for the simulated devices of 'pcnl-rig sim serve' (they stop when it does).\n"
+            "# Its stream timing allows 1 s of silence: doubles on a shared machine can be descheduled for a few\n"
+            "# hundred ms, which real devices never are. A rig file for hardware keeps 0.1 s (rigs/example.toml).\n"
+            + rig_to_toml(sim.rig)
+        )
         if args.rig_out is not None:
             args.rig_out.write_text(rig_text, encoding="utf-8")
             info["rig_file"] = str(args.rig_out)

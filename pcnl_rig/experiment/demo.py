@@ -14,13 +14,12 @@ from pathlib import Path
 from rich.console import Console
 
 import pcnl_rig
-from pcnl_rig.config import LimitsConfig, RigConfig
 from pcnl_rig.experiment.devices import connect_rig
 from pcnl_rig.experiment.dryrun import require_plan_ok
 from pcnl_rig.experiment.plan import Trial, build_plan
 from pcnl_rig.experiment.predict import PredictedCurve, model_params, predict_curve, predict_peaks
 from pcnl_rig.experiment.progress import ProgressSink, RichProgress
-from pcnl_rig.experiment.protocol import Protocol, load_and_check, protocol_text
+from pcnl_rig.experiment.protocol import load_and_check, load_protocol, protocol_text
 from pcnl_rig.experiment.report import write_series_report
 from pcnl_rig.experiment.runner import Runner, SeriesResult
 from pcnl_rig.experiment.session import series_dir, summary_table
@@ -28,30 +27,6 @@ from pcnl_rig.experiment.session import series_dir, summary_table
 #: The shipped protocols, next to the package in a checkout.
 PROTOCOLS_DIR = Path(pcnl_rig.__file__).resolve().parents[1] / "protocols"
 DEMO_PROTOCOL = PROTOCOLS_DIR / "thesis-depth-series.toml"
-
-
-#: The doubles run in the same Python process as the drivers and the runner: a busy machine can freeze all of them at
-#: once for a couple of hundred milliseconds, which no real rig does.  The demo therefore relaxes the stale-stream
-#: limits and the control program's RTDE watchdog; a lab run keeps the rig file's and the protocol's values.
-IN_PROCESS_STALE_S = 1.0
-IN_PROCESS_WATCHDOG_HZ = 2.0
-IN_PROCESS_STALE_CYCLES = 125
-SIM_LIMITS = LimitsConfig(force_stale_s=IN_PROCESS_STALE_S)
-
-
-def in_process_rig(rig: RigConfig) -> RigConfig:
-    """The simulated rig's configuration with the watchdog and the stale-stream rule relaxed for doubles sharing the
-    runner's process."""
-    robot = rig.robot.model_copy(update={"watchdog_min_hz": IN_PROCESS_WATCHDOG_HZ,
-                                         "stale_cycles": IN_PROCESS_STALE_CYCLES})
-    return rig.model_copy(update={"robot": robot})
-
-
-def in_process_protocol(protocol: Protocol) -> Protocol:
-    """The protocol with stale-stream limits relaxed for doubles sharing the runner's process."""
-    limits = protocol.limits.model_copy(update={"force_stale_s": IN_PROCESS_STALE_S,
-                                                "robot_stale_s": IN_PROCESS_STALE_S})
-    return protocol.model_copy(update={"limits": limits})
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,14 +49,14 @@ def run_demo(out_dir: Path, *, protocol_path: Path = DEMO_PROTOCOL, model: str =
 
     console = console or Console(stderr=True)
     t0 = time.monotonic()
-    protocol = load_and_check(protocol_path, RigConfig(limits=SIM_LIMITS))  # refuse a bad file before starting
+    protocol = load_protocol(protocol_path)  # refuse a bad file before starting anything (rig checks follow)
     scene = GelScene.from_sites([s.surface for s in protocol.sites])
     params = model_params(model)
     console.print(f"[bold]pcnl-rig demo[/]: {protocol.name} ({protocol.n_trials} trials) on the simulated rig "
                   f"(UR controller double + FT300 double, model '{model}', seed {seed})")
-    with SimRig(scene, params=params, seed=seed, limits=SIM_LIMITS) as sim:
-        rig = in_process_rig(sim.rig)
-        protocol = in_process_protocol(load_and_check(protocol_path, rig))
+    with SimRig(scene, params=params, seed=seed) as sim:
+        rig = sim.rig  # the simulated rig's file: its stream timing allows for a shared machine (see SimRig)
+        protocol = load_and_check(protocol_path, rig)
         plan = build_plan(protocol, rig, start=sim.home_pose(), predicted_peaks=predict_peaks(protocol, model))
         require_plan_ok(plan, str(protocol_path))
         directory = series_dir(out_dir, f"demo_{protocol.name}")

@@ -117,10 +117,11 @@ class ProtocolLimits(FrozenModel):
     max_force_n: float = Field(default=40.0, gt=0, le=300)
     #: Deepest allowed tip position below the site's surface (mm).
     max_depth_mm: float = Field(default=155.0, gt=0, le=300)
-    #: No force sample for this long trips the run (s).
-    force_stale_s: float = Field(default=0.1, gt=0, le=5)
-    #: No robot state for this long trips the run (s).
-    robot_stale_s: float = Field(default=0.1, gt=0, le=5)
+    #: No force sample for this long trips the run (s); ``None`` (the default) means the rig file's limit — how
+    #: quickly a stream may fall silent is a property of the rig's links, so a protocol only tightens it.
+    force_stale_s: float | None = Field(default=None, gt=0, le=5)
+    #: No robot state for this long trips the run (s); ``None`` means the rig file's limit.
+    robot_stale_s: float | None = Field(default=None, gt=0, le=5)
     #: The TCP must stay in this box; ``None`` means the rig's workspace.
     workspace: Workspace | None = None
 
@@ -227,9 +228,12 @@ def _check_limits_against_rig(protocol: Protocol, rig: RigConfig, p: Problems) -
         p.add("limits.max_force_n", lim.max_force_n, "looser than the rig file's limit", f"≤ {rl.max_force_n} N")
     if lim.max_depth_mm > rl.max_depth_mm:
         p.add("limits.max_depth_mm", lim.max_depth_mm, "looser than the rig file's limit", f"≤ {rl.max_depth_mm} mm")
-    if lim.force_stale_s > rl.force_stale_s:
+    if lim.force_stale_s is not None and lim.force_stale_s > rl.force_stale_s:
         p.add("limits.force_stale_s", lim.force_stale_s, "looser than the rig file's limit",
               f"≤ {rl.force_stale_s} s")
+    if lim.robot_stale_s is not None and lim.robot_stale_s > rl.robot_stale_s:
+        p.add("limits.robot_stale_s", lim.robot_stale_s, "looser than the rig file's limit",
+              f"≤ {rl.robot_stale_s} s")
     if lim.workspace is not None:
         for axis in ("x", "y", "z"):
             lo, hi = getattr(lim.workspace, axis)

@@ -167,8 +167,8 @@ class Runner:
         self.limits = SafetyLimits(
             max_force_n=min(lim.max_force_n, cfg.limits.max_force_n),
             max_depth_mm=min(lim.max_depth_mm, cfg.limits.max_depth_mm),
-            force_stale_s=min(lim.force_stale_s, cfg.limits.force_stale_s),
-            robot_stale_s=lim.robot_stale_s,
+            force_stale_s=min(lim.force_stale_s or math.inf, cfg.limits.force_stale_s),
+            robot_stale_s=min(lim.robot_stale_s or math.inf, cfg.limits.robot_stale_s),
             workspace=effective_workspace(protocol, cfg),
         )
         first = plan.trials[0].site if plan.trials else protocol.sites[0]

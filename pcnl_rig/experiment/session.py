@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import time
 from pathlib import Path
@@ -18,6 +19,8 @@ from pcnl_rig.experiment.plan import Plan
 from pcnl_rig.experiment.progress import ProgressSink, RichProgress
 from pcnl_rig.experiment.runner import Runner, SeriesResult
 from pcnl_rig.logsetup import stderr_console
+
+log = logging.getLogger(__name__)
 
 
 def series_dir(out_dir: Path, protocol_name: str) -> Path:
@@ -68,7 +71,7 @@ def run_series(plan: Plan, rig: RigConfig, *, protocol_path: Path, rig_path: Pat
     progress: ProgressSink = ProgressSink() if quiet else RichProgress(console)
     with contextlib.ExitStack() as stack:
         # One live view serves every trial's recording in turn; closed after the series.
-        sink = stack.enter_context(_view_sink()) if view else None
+        sink = stack.enter_context(_view_sink(directory)) if view else None
         stack.enter_context(progress)
         runner = Runner(lambda: connect_rig(rig), plan, directory, info, config=rig, progress=progress, view=sink)
         result = runner.run()
@@ -78,8 +81,12 @@ def run_series(plan: Plan, rig: RigConfig, *, protocol_path: Path, rig_path: Pat
     return result
 
 
-def _view_sink() -> Any:
-    """A live rerun viewer for the run (``--view``)."""
-    from pcnl_rig.recording.rerun_sink import RerunSink
+def _view_sink(directory: Path) -> Any:
+    """The live rerun view of ``--view``: a viewer where there is a display, else ``.rrd`` files in ``directory``."""
+    from pcnl_rig.recording.rerun_sink import live_view
 
-    return RerunSink(spawn=True)
+    sink = live_view(directory / "view.mcap")
+    if sink.save_path is not None:
+        log.warning("no display for a live viewer: the rerun view is saved beside the recordings (%s); open it "
+                    "with 'rerun FILE.rrd'", directory)
+    return sink

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[2]
 DEPTH_PROTOCOL = ROOT / "protocols" / "thesis-depth-series.toml"
 
 #: A rig whose stale-stream limit allows the fast protocol's 1 s.
-TEST_LIMITS = LimitsConfig(force_stale_s=1.0)
+TEST_LIMITS = LimitsConfig(force_stale_s=1.0, robot_stale_s=1.0)
 
 
 def fast_protocol_dict() -> dict[str, Any]:

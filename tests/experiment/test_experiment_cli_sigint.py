@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from experiment_helpers import fast_protocol_dict, write_protocol
 
-from pcnl_rig.config import load_rig, rig_to_toml
+from pcnl_rig.config import load_rig
 from pcnl_rig.recording.loader import RunLoadError, load_run
 
 pytestmark = [pytest.mark.timeout(120), pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")]
@@ -53,13 +53,8 @@ def test_sigint_twice_aborts_cleanly(tmp_path: Path) -> None:
     try:
         assert serve.stdout is not None
         json.loads(serve.stdout.readline())  # the first line says where the doubles serve: they are up
-        rig = load_rig(tmp_path / "sim.toml")
-        # Separate processes on a busy test machine: relax the stale-stream rules as the demo does.
-        rig = rig.model_copy(update={
-            "robot": rig.robot.model_copy(update={"watchdog_min_hz": 2.0, "stale_cycles": 125}),
-            "limits": rig.limits.model_copy(update={"force_stale_s": 1.0})})
-        rig_path = tmp_path / "rig.toml"
-        rig_path.write_text(rig_to_toml(rig), encoding="utf-8")
+        rig_path = tmp_path / "sim.toml"  # the rig file `sim serve` wrote, used as a lab would
+        load_rig(rig_path)
         data = fast_protocol_dict()
         data["series"]["depths_mm"] = [60.0]
         data["insertion"]["speed_mm_s"] = 20.0  # 3 s of insertion: time to interrupt it

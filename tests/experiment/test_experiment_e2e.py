@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import pytest
 from experiment_helpers import TEST_LIMITS
 
@@ -35,16 +36,11 @@ def _sim(protocol: Protocol, params: object = "gel10", seed: int = 3) -> SimRig:
     return SimRig(scene, params=params, seed=seed, limits=TEST_LIMITS)
 
 
-def _relaxed(sim: SimRig, stale_cycles: int) -> Any:
-    # Doubles, drivers and runner share one process here: relax the control program's RTDE watchdog and the stale
-    # rule as the demo does (a busy 2-core machine can hold one process's threads back for a few hundred ms).
+def _runner(sim: SimRig, protocol: Protocol, out: Path, stale_cycles: int | None = None, **kw: Any) -> Runner:
+    # The simulated rig's file already allows for a busy machine (SimRig's stream timing); a test may tighten it.
     rig = sim.rig
-    robot = rig.robot.model_copy(update={"watchdog_min_hz": 2.0, "stale_cycles": stale_cycles})
-    return rig.model_copy(update={"robot": robot})
-
-
-def _runner(sim: SimRig, protocol: Protocol, out: Path, stale_cycles: int = 100, **kw: Any) -> Runner:
-    rig = _relaxed(sim, stale_cycles)
+    if stale_cycles is not None:
+        rig = rig.model_copy(update={"robot": rig.robot.model_copy(update={"stale_cycles": stale_cycles})})
     plan = build_plan(protocol, rig, start=sim.home_pose())
     return Runner(lambda: connect_rig(rig), plan, out, {"operator": "e2e", "protocol_bytes": b"# p"}, config=rig,
                   **kw)
@@ -94,6 +90,7 @@ def test_full_series_succeeds_and_every_file_loads(tmp_path: Path, make_protocol
         _arm_at_rest(sim)
     assert result.status == "success", result.reason
     _assert_files_complete(result)
+    in_gel, in_air = [], []
     for t in result.trials:
         run = load_run(t.path)
         needle = run["/needle"]
@@ -101,8 +98,13 @@ def test_full_series_succeeds_and_every_file_loads(tmp_path: Path, make_protocol
         assert len(run["/ft300/wrench"]) > 50 and len(run["/ur/state"]) > 50
         assert run.metadata["run_start"]["operator"] == "e2e"
         assert run.metadata["run_start"]["devices"]["ft300"]["serial_number"]
-        # Resistance to insertion: the mean axial force in the gel is positive (sign convention end to end).
-        assert needle[needle["depth_mm"] > 3.0]["axial_force_n"].mean() > 0.1
+        advancing = needle["velocity_mm_s"] > 1.0
+        in_gel.append(needle[advancing & (needle["depth_mm"] > 3.0)]["axial_force_n"])
+        in_air.append(needle[needle["depth_mm"] < -2.0]["axial_force_n"])
+    # Resistance to insertion reads as a positive axial force (the sign convention end to end).  Pooled over the
+    # trials: the sensor's noise (σ ≈ 0.5 N per sample) would make one short trial's mean a coin toss.
+    gel, air = pd.concat(in_gel), pd.concat(in_air)
+    assert gel.mean() > air.mean() + 0.2, (gel.mean(), air.mean(), len(gel))
 
 
 def _stiff_gel() -> Any:
