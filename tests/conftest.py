@@ -7,6 +7,13 @@ simulated devices and must pass on a machine with no hardware and no network.
 from __future__ import annotations
 
 import pytest
+from hypothesis import settings
+
+# Property tests draw the same examples on every run: a test run must be deterministic (a failure found once is a
+# failure every time, and CI never goes red by chance).  Explore with `--hypothesis-profile explore` locally.
+settings.register_profile("deterministic", derandomize=True, database=None, print_blob=True)
+settings.register_profile("explore", max_examples=1000)
+settings.load_profile("deterministic")
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:

@@ -14,7 +14,15 @@ from typing import Any
 
 import numpy as np
 
-from pcnl_rig.analysis.phases import Phase, PunctureEvent, Segmentation, SegmentOptions, find_punctures, segment
+from pcnl_rig.analysis.phases import (
+    Phase,
+    PunctureEvent,
+    Segmentation,
+    SegmentOptions,
+    find_punctures,
+    moving_average,
+    segment,
+)
 from pcnl_rig.analysis.predict import Predictor
 from pcnl_rig.analysis.trace import NeedleTrace, RunLike, trace_from_run
 
@@ -154,7 +162,11 @@ def compare_trace(trace: NeedleTrace, predictor: Predictor, options: SegmentOpti
                            seg.insertion_end_index + 1, opt.puncture_drop_n, window)
     # As for the measurement: a fall while the arm decelerates at the end of the stroke is no puncture.
     pred_punct = [p for p in found if trace.velocity_mm_s[p.trough_index] >= 0.8 * seg.speed_mm_s]
-    measured = force_figures(trace, seg, trace.force_n, seg.punctures, seg.contact_depth_mm)
+    # The measured figures use the force smoothed as the segmentation saw it: the peak of raw noisy samples is
+    # biased up by about 2–3 σ of the sensor's noise (over a N for the FT300's Fz).
+    smooth_n = max(1, round(opt.smooth_s * trace.sample_rate_hz))
+    measured = force_figures(trace, seg, moving_average(trace.force_n, smooth_n), seg.punctures,
+                             seg.contact_depth_mm)
     predicted = force_figures(trace, seg, pred, pred_punct, seg.contact_depth_mm)
     scored = seg.insertion_mask | seg.mask(Phase.RETRACTION)
     both = scored & np.isfinite(pred)

@@ -55,6 +55,9 @@ class SegmentOptions:
     #: depth is measured from the gel surface: 0).  None: find contact from the force (imported data, whose
     #: displacement has an arbitrary origin).
     surface_depth_mm: float | None = None
+    #: The advance speed, when known (a rig run's protocol says it); None: estimated from the velocity.  On a rig run
+    #: the approach to the stand-off is faster than the insertion and can dominate the estimate.
+    speed_mm_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -214,6 +217,8 @@ def segment(trace: NeedleTrace, options: SegmentOptions | None = None) -> Segmen
     vmax = float(np.percentile(fast, 90))
     advancing = v > opt.motion_fraction * vmax
     speed = float(np.median(v[advancing])) if advancing.any() else vmax
+    if opt.speed_mm_s is not None:
+        speed = opt.speed_mm_s
     moving = np.abs(v) > opt.motion_fraction * speed
     advancing = v > opt.motion_fraction * speed
     retracting = v < -opt.motion_fraction * speed

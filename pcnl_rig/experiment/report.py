@@ -29,7 +29,6 @@ def write_series_report(result: SeriesResult, params: ModelParams, out_dir: Path
     predictor = ModelPredictor(params, align_contact=False)
     # Contact is where the tip reaches the surface; the FT300's 100 Hz samples are smoothed over 50 ms (1 mm at
     # 20 mm/s) so that a puncture stands out of the sensor's noise.
-    options = SegmentOptions(surface_depth_mm=0.0, smooth_s=0.05)
     comparisons: list[TrialComparison] = []
     notes = [f"series {result.out_dir.name}: {result.status}" + (f" — {result.reason}" if result.reason else "")]
     for r in result.trials:
@@ -37,6 +36,7 @@ def write_series_report(result: SeriesResult, params: ModelParams, out_dir: Path
         label = f"trial {t.index} ({t.speed_mm_s:g} mm/s to {t.depth_mm:g} mm at {t.site.name}): {r.status}"
         if r.reason:
             label += f" — {r.reason}"
+        options = SegmentOptions(surface_depth_mm=0.0, smooth_s=0.05, speed_mm_s=t.speed_mm_s)
         try:
             comparison = compare_run(load_run(r.path), predictor, options)
         except RigError as err:

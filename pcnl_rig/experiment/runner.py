@@ -55,6 +55,9 @@ RecorderFactory = Callable[..., Recorder]
 _START_KEYS = frozenset({"protocol_bytes", "protocol_path", "operator", "notes"})
 
 
+#: Longest a robot state's depth is carried forward (or back) to a force sample's time (s).
+MAX_DEPTH_EXTRAPOLATION_S = 0.1
+
 @dataclass
 class TrialResult:
     """What happened in one trial."""
@@ -205,13 +208,28 @@ class Runner:
             buf.append(sample.wrench)
             if len(buf) >= live.zero_target:
                 live.zero_done.set()
+        depth = self._depth_at(sample.t_mono_ns)
         ins = live.insert_samples
         if ins is not None:
-            ins.append((live.depth_mm, axial))
+            ins.append((depth, axial))
         rec = self._rec
         if rec is not None:
             rec.record_wrench(sample, zeroed)
-            rec.record_needle(sample.t_mono_ns, live.depth_mm, live.velocity_mm_s, axial)
+            rec.record_needle(sample.t_mono_ns, depth, live.velocity_mm_s, axial)
+
+    def _depth_at(self, t_mono_ns: int) -> float:
+        """Tip depth at a force sample's receipt time: the newest robot state's depth, carried at its speed.
+
+        Force samples (100 Hz) and robot states (125 or 500 Hz) arrive on separate links and threads; holding the last
+        state's depth would put stairs into the depth–time record whenever one stream runs ahead of the other (a
+        burst after a delay), and a model driven along that record would see the needle stop and jump.
+        """
+        live = self._live
+        state = live.state
+        if state is None or math.isnan(live.depth_mm):
+            return live.depth_mm
+        dt_s = min(max((t_mono_ns - state.t_mono_ns) / 1e9, -MAX_DEPTH_EXTRAPOLATION_S), MAX_DEPTH_EXTRAPOLATION_S)
+        return live.depth_mm + live.velocity_mm_s * dt_s
 
     def _on_fault(self, monitor: str, message: str) -> None:
         self.monitor.on_device_fault(monitor, message)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -23,6 +23,7 @@ def test_home_forward_kinematics_of_the_ur5() -> None:
 
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.floats(-0.6, 0.6), min_size=6, max_size=6))
+@example([-0.5625, -0.59375, -0.59375, -0.5, 0.0, 0.0])  # a stretched arm where a plain damped Newton step stalled
 def test_inverse_undoes_forward_near_home(dq: list[float]) -> None:
     kin = UR5Kinematics((0.0, 0.0, 0.262, 0.0, 0.0, 0.0))
     q = tuple(h + d for h, d in zip(UR5_HOME_Q, dq, strict=True))

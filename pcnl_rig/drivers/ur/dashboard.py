@@ -10,16 +10,16 @@ import contextlib
 import socket
 import threading
 import time
-from types import TracebackType
 from typing import TypeVar
 
 from pcnl_rig.drivers.ur.modes import RobotMode, SafetyMode
+from pcnl_rig.drivers.ur.tcp import TcpClient
 from pcnl_rig.errors import DeviceFault, ProtocolError, RigConnectionError, RigTimeoutError
 
 BANNER_PREFIX = "Connected: Universal Robots Dashboard Server"
 
 
-class DashboardClient:
+class DashboardClient(TcpClient):
     """A connection to the dashboard server.  Thread-safe: one command at a time.
 
     :param host: controller address.
@@ -27,25 +27,13 @@ class DashboardClient:
     :param timeout_s: connect and per-reply timeout.
     """
 
+    interface = "dashboard server"
+
     def __init__(self, host: str, port: int = 29999, timeout_s: float = 5.0) -> None:
-        self.host = host
-        self.port = port
-        self.timeout_s = timeout_s
+        super().__init__(host, port, timeout_s)
         self._sock: socket.socket | None = None
         self._buf = b""
         self._lock = threading.Lock()
-
-    @property
-    def address(self) -> str:
-        return f"{self.host}:{self.port}"
-
-    def __enter__(self) -> DashboardClient:
-        self.connect()
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
 
     def connect(self) -> None:
         """Connect and check the banner.
@@ -56,13 +44,7 @@ class DashboardClient:
             self._connect_locked()
 
     def _connect_locked(self) -> None:
-        try:
-            sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
-        except OSError as err:
-            raise RigConnectionError(f"cannot reach the UR dashboard server at {self.address} ({err}); check the "
-                                     f"robot is on and the host address in the rig file") from err
-        sock.settimeout(self.timeout_s)
-        self._sock = sock
+        self._sock = self._open_socket()
         self._buf = b""
         banner = self._read_line()
         if not banner.startswith(BANNER_PREFIX):

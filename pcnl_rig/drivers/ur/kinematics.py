@@ -121,7 +121,7 @@ class UR5Kinematics:
         return j, tcp
 
     def inverse(self, pose: Pose, seed: Sequence[float] = UR5_HOME_Q, *, tol: float = 1e-10,
-                max_iter: int = 100) -> tuple[float, ...]:
+                max_iter: int = 200) -> tuple[float, ...]:
         """Joint angles reaching ``pose``, found by damped Newton steps from ``seed``.
 
         Warm-started from the previous cycle's angles it converges in one or two steps and stays on the same
@@ -130,23 +130,43 @@ class UR5Kinematics:
         :raises RigError: the pose is out of reach from this seed.
         """
         target = pose_to_matrix(pose)
-        q = np.array(seed, dtype=float)
-        for _ in range(max_iter):
+        # From the given seed first; should that stall in a local minimum (a stretched arm, far from the seed), from
+        # a fixed set of seeds around it (deterministic: the same pose always gives the same angles).
+        for start in _seeds(seed):
+            q = self._solve(target, start, tol, max_iter)
+            if q is not None:
+                return q
+        raise RigError(f"inverse kinematics did not converge for pose {pose.as_list()} (out of reach?)")
+
+    def _solve(self, target: np.ndarray, seed: np.ndarray, tol: float, max_iter: int) -> tuple[float, ...] | None:
+        def error(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             j, tcp = self.jacobian(q)
             err = np.empty(6)
             err[:3] = target[:3, 3] - tcp[:3, 3]
-            r_err = target[:3, :3] @ tcp[:3, :3].T
-            err[3:] = fast_rotvec(r_err)
-            if float(err @ err) < tol * tol:
+            err[3:] = fast_rotvec(target[:3, :3] @ tcp[:3, :3].T)
+            return err, j
+
+        q = seed.copy()
+        err, j = error(q)
+        lam = 1e-6
+        for _ in range(max_iter):
+            cost = float(err @ err)
+            if cost < tol * tol:
                 return tuple(float(v) for v in q)
-            # Damping keeps steps bounded near singularities.
-            lam = 1e-6
+            # Levenberg–Marquardt: damping keeps steps bounded near singularities, and grows when a step does not
+            # reduce the error (a plain damped Newton step can stall far from the seed).
             step = j.T @ np.linalg.solve(j @ j.T + lam * np.eye(6), err)
             norm = float(np.linalg.norm(step))
             if norm > 0.5:
                 step *= 0.5 / norm
-            q = q + step
-        raise RigError(f"inverse kinematics did not converge for pose {pose.as_list()} (out of reach?)")
+            q_new = q + step
+            err_new, j_new = error(q_new)
+            if float(err_new @ err_new) < cost:
+                q, err, j = q_new, err_new, j_new
+                lam = max(lam * 0.3, 1e-9)
+            else:
+                lam = min(lam * 10.0, 1e3)
+        return None
 
     def track(self, target: np.ndarray, q_prev: Sequence[float] | np.ndarray, tol: float = 2e-9) -> tuple[float, ...]:
         """Joint angles for a 4×4 target close to the previous cycle's pose (chord Newton steps).
@@ -170,3 +190,11 @@ class UR5Kinematics:
                 return tuple(q.tolist())
             q = q + self._jinv @ err
         return tuple(q.tolist())
+
+
+def _seeds(seed: Sequence[float]) -> list[np.ndarray]:
+    """The seed, then 24 fixed perturbations of it (±0.8 rad at most per joint)."""
+    base = np.array(seed, dtype=float)
+    offsets = np.random.default_rng(20261212).uniform(-0.8, 0.8, size=(24, 6))
+    return [base, *(base + o for o in offsets)]
+

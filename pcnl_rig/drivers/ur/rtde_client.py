@@ -16,10 +16,10 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from types import TracebackType
 
 from pcnl_rig.drivers.ur import rtde_codec as c
 from pcnl_rig.drivers.ur.rtde_variables import UPPER_REGISTER_RANGE
+from pcnl_rig.drivers.ur.tcp import TcpClient
 from pcnl_rig.errors import DeviceFault, ProtocolError, RigConnectionError, RigError, RigTimeoutError
 from pcnl_rig.timebase import DeviceClockFit, monotonic_ns
 
@@ -39,7 +39,7 @@ class RTDEPackage:
     values: dict[str, c.Value]
 
 
-class RTDEClient:
+class RTDEClient(TcpClient):
     """A client of the controller's RTDE interface.
 
     :param host: controller address.
@@ -55,6 +55,8 @@ class RTDEClient:
     :param reconnect: re-establish a dropped connection (recipes set up again).
     """
 
+    interface = "controller's RTDE interface"
+
     def __init__(self, host: str, port: int = 30004, *, outputs: Sequence[str], frequency_hz: float = 125.0,
                  inputs: Sequence[str] = (), on_package: Callable[[RTDEPackage], None] | None = None,
                  on_stale: Callable[[bool], None] | None = None,
@@ -63,12 +65,10 @@ class RTDEClient:
         names = list(outputs)
         if "timestamp" not in names:
             names.insert(0, "timestamp")
-        self.host = host
-        self.port = port
+        super().__init__(host, port, timeout_s)
         self.output_names = tuple(names)
         self.input_names = tuple(inputs)
         self.frequency_hz = frequency_hz
-        self.timeout_s = timeout_s
         self.stale_cycles = stale_cycles
         self.reconnect_enabled = reconnect
         self.on_package = on_package
@@ -100,19 +100,7 @@ class RTDEClient:
         self._block_n = 0
         self._replies: queue.Queue[c.ControlReply] = queue.Queue()
 
-    @property
-    def address(self) -> str:
-        return f"{self.host}:{self.port}"
-
     # --- lifecycle ---------------------------------------------------------------------------------------------
-
-    def __enter__(self) -> RTDEClient:
-        self.connect()
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
 
     def connect(self) -> None:
         """Connect, negotiate, set up the recipes, start streaming and the receive thread.
@@ -198,15 +186,7 @@ class RTDEClient:
     # --- handshake ---------------------------------------------------------------------------------------------
 
     def _open(self) -> socket.socket:
-        try:
-            sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
-        except OSError as err:
-            raise RigConnectionError(
-                f"cannot reach the UR controller's RTDE interface at {self.address} ({err}); check that the robot "
-                f"is on, the host address in the rig file, and the network cable") from err
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.settimeout(self.timeout_s)
-        return sock
+        return self._open_socket()
 
     def _request(self, sock: socket.socket, msg: c.Message, reply_type: int) -> c.Message:
         sock.sendall(c.encode(msg, self.protocol_version))

@@ -13,8 +13,8 @@ import socket
 import struct
 import threading
 from collections import deque
-from types import TracebackType
 
+from pcnl_rig.drivers.ur.tcp import TcpClient
 from pcnl_rig.errors import RigConnectionError
 
 log = logging.getLogger("pcnl_rig.ur.controller")
@@ -25,41 +25,25 @@ MSG_KEY = 7
 MSG_RUNTIME_EXCEPTION = 10
 
 
-class URScriptSender:
+class URScriptSender(TcpClient):
     """Sends URScript programs and one-line commands.
 
     :param host: controller address.
     :param port: secondary interface (30002); the primary (30001) and real-time (30003) ports accept script too.
     """
 
+    interface = "secondary interface"
+
     def __init__(self, host: str, port: int = 30002, timeout_s: float = 5.0) -> None:
-        self.host = host
-        self.port = port
-        self.timeout_s = timeout_s
+        super().__init__(host, port, timeout_s)
         self.messages: deque[str] = deque(maxlen=50)
         self._sock: socket.socket | None = None
         self._reader: threading.Thread | None = None
         self._lock = threading.Lock()
 
-    @property
-    def address(self) -> str:
-        return f"{self.host}:{self.port}"
-
-    def __enter__(self) -> URScriptSender:
-        self.connect()
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
-
     def connect(self) -> None:
         """:raises RigConnectionError: the secondary interface cannot be reached."""
-        try:
-            sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
-        except OSError as err:
-            raise RigConnectionError(f"cannot reach the UR secondary interface at {self.address} ({err}); check "
-                                     f"the robot is on and the host address in the rig file") from err
+        sock = self._open_socket()
         sock.settimeout(None)
         self._sock = sock
         self._reader = threading.Thread(target=self._drain, args=(sock,), name="urscript-drain", daemon=True)
