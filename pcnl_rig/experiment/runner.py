@@ -55,8 +55,10 @@ RecorderFactory = Callable[..., Recorder]
 _START_KEYS = frozenset({"protocol_bytes", "protocol_path", "operator", "notes"})
 
 
-#: Longest a robot state's depth is carried forward (or back) to a force sample's time (s).
-MAX_DEPTH_EXTRAPOLATION_S = 0.1
+#: Longest a robot state's depth is carried forward (or back) to a force sample's time (s): a little over two cycles
+#: of a CB3 (8 ms), so that the carried depth is off by at most speed × 20 ms (0.4 mm at 20 mm/s) when the arm
+#: changes speed in between, while ordinary jitter between the two streams leaves no stairs.
+MAX_DEPTH_EXTRAPOLATION_S = 0.02
 
 @dataclass
 class TrialResult:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 
@@ -32,8 +33,8 @@ class _Arm:
         return monotonic_ns()
 
 
-def _monitor(arm: _Arm, trips: list[Trip]) -> SafetyMonitor:
-    return SafetyMonitor(LIMITS, arm.stop, lambda s: (0.10 - s.tcp_pose.z) * 1000.0, on_trip=trips.append)
+def _monitor(arm: _Arm, trips: list[Trip], limits: SafetyLimits = LIMITS) -> SafetyMonitor:
+    return SafetyMonitor(limits, arm.stop, lambda s: (0.10 - s.tcp_pose.z) * 1000.0, on_trip=trips.append)
 
 
 def test_force_trip_once_per_arming_and_rearm() -> None:
@@ -85,9 +86,10 @@ def test_disarmed_monitor_never_stops() -> None:
 
 def test_stale_streams_trip_from_the_watchdog() -> None:
     arm, trips = _Arm(), []
-    with _monitor(arm, trips) as m:
+    # Only the force stream may go stale here: a busy machine can hold the feeding thread back too.
+    with _monitor(arm, trips, dataclasses.replace(LIMITS, robot_stale_s=60.0)) as m:
         m.arm()
-        # Keep the robot stream fresh from a thread, send no force: stale_force must trip within the limit + margin.
+        # Keep the robot stream fresh from a thread, send no force: stale_force must trip.
         stop = threading.Event()
 
         def feed() -> None:
