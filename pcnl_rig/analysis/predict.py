@@ -21,6 +21,8 @@ from pcnl_rig.model.params import ModelParams
 
 #: The model is stepped on a uniform grid of at most this many steps (1 kHz data is thinned for speed).
 MAX_MODEL_STEPS = 40_000
+#: The finest step the model is run at along a measured trajectory (s).
+MODEL_DT_S = 0.001
 
 
 class Predictor(Protocol):
@@ -50,7 +52,8 @@ class ModelPredictor:
 
         offset = seg.contact_depth_mm if self.align_contact else 0.0
         t0, t1 = float(trace.t_s[0]), float(trace.t_s[-1])
-        dt = max(float(np.median(np.diff(trace.t_s))), (t1 - t0) / MAX_MODEL_STEPS)
+        # The model's own step (≤ 1 ms: its contact and Karnopp friction are stiff), coarsened only for long records.
+        dt = max(min(float(np.median(np.diff(trace.t_s))), MODEL_DT_S), (t1 - t0) / MAX_MODEL_STEPS)
         grid = np.arange(t0, t1 + 0.5 * dt, dt)
         depth = np.interp(grid, trace.t_s, trace.depth_mm) - offset
         # The trace's velocity is a difference over 50 ms: a sample-to-sample derivative of quantised or jittery

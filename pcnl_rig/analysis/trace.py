@@ -67,8 +67,10 @@ def velocity_from_depth(t_s: np.ndarray, depth_mm: np.ndarray, window_s: float =
     # deliver several frames at once), where a fixed sample count would span a varying, sometimes tiny, time.
     dt = float(np.median(np.diff(t_s)))
     half_s = max(window_s / 2, dt)
-    lo = np.clip(np.searchsorted(t_s, t_s - half_s, side="left"), 0, n - 1)
-    hi = np.clip(np.searchsorted(t_s, t_s + half_s, side="right") - 1, 0, n - 1)
+    idx = np.arange(n)
+    # At least one neighbour on each side (where there is one): a sample alone in its window still has a velocity.
+    lo = np.clip(np.minimum(np.searchsorted(t_s, t_s - half_s, side="left"), idx - 1), 0, n - 1)
+    hi = np.clip(np.maximum(np.searchsorted(t_s, t_s + half_s, side="right") - 1, idx + 1), 0, n - 1)
     span = t_s[hi] - t_s[lo]
     with np.errstate(invalid="ignore", divide="ignore"):
         v = np.where(span > 0, (depth_mm[hi] - depth_mm[lo]) / span, 0.0)
@@ -92,9 +94,49 @@ def trace_from_frame(frame: pd.DataFrame, name: str) -> NeedleTrace:
     t, depth, force = t[ok], depth[ok], force[ok]
     if t.size < 10:
         raise RigError(f"{name}: only {t.size} usable {NEEDLE_TOPIC} samples; an analysis needs at least 10")
+    t, depth = retime_bursts(t, depth)
     # Recomputed from depth rather than trusting a recorded velocity column: the same estimator for MCAP and CSV.
     velocity = velocity_from_depth(t, depth)
     return NeedleTrace(name, t, depth, velocity, force)
+
+
+def retime_bursts(t_s: np.ndarray, depth_mm: np.ndarray, gap_factor: float = 3.0,
+                  burst_factor: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Spread the samples of a burst over the gap before it; their depth follows the straight line across the gap.
+
+    A host that stalls (a busy or virtual machine, a long garbage collection) stops reading a sensor that does not
+    stop sending: the samples of the stall arrive together afterwards, stamped at receipt, so a gap in the time stamps
+    is followed by a burst of nearly equal ones — while the depth, from the other stream, moved on during the gap.
+    Those samples were sent during the gap, one per period; giving them evenly spaced times from the gap's start to
+    the burst's last receipt restores the depth–time curve (a model driven along the raw stamps sees the needle jump
+    millimetres in a millisecond).  The burst's depths were read from robot states that arrived in a burst of their own,
+    out of step with these, so across the span the depth is interpolated between its ends (the arm moves smoothly).
+    Uniformly sampled data (imported CSV) is returned unchanged.
+    """
+    n = t_s.size
+    if n < 3:
+        return t_s, depth_mm
+    dt = np.diff(t_s)
+    period = float(np.median(dt))
+    if period <= 0:
+        return t_s, depth_mm
+    out = t_s.copy()
+    depth = depth_mm.copy()
+    i = 0
+    while i < n - 1:
+        if dt[i] > gap_factor * period:
+            k = i + 1  # first sample after the gap; extend over the burst that follows it
+            while k < n - 1 and dt[k] < burst_factor * period:
+                k += 1
+            m = k - i  # samples i+1 .. k share the span t[i] .. t[k]
+            if m > 1:
+                frac = np.arange(1, m + 1) / m
+                out[i + 1:k + 1] = t_s[i] + (t_s[k] - t_s[i]) * frac
+                depth[i + 1:k + 1] = depth_mm[i] + (depth_mm[k] - depth_mm[i]) * frac
+            i = k
+        else:
+            i += 1
+    return out, depth
 
 
 def run_name(run: Any) -> str:

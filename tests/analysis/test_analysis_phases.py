@@ -78,3 +78,27 @@ def test_knee_counts_as_puncture_only_when_asked() -> None:
     assert len(seg.punctures) == 1
     assert seg.punctures[0].depth_mm == pytest.approx(1.5, abs=0.3)
     assert seg.punctures[0].drop_n == 0.0
+
+
+def test_a_burst_after_a_stall_is_spread_over_the_gap() -> None:
+    from pcnl_rig.analysis.trace import retime_bursts
+
+    period = 0.01
+    t = list(np.arange(0, 0.5, period))
+    # The host stalled 200 ms; the 20 frames of the stall arrive within 2 ms afterwards.
+    t_stall = t[-1]
+    t += [t_stall + 0.2 + 0.0001 * k for k in range(20)]
+    t += list(t[-1] + period * np.arange(1, 20))
+    t_arr = np.asarray(t)
+    true_depth = 20.0 * t_arr  # 20 mm/s ...
+    depth = true_depth.copy()
+    burst = slice(50, 70)
+    depth[burst] = 20.0 * (t_stall + 0.2)  # ... but the burst's samples all read the newest robot state
+    out, fixed = retime_bursts(t_arr, depth)
+    assert np.all(np.diff(out) > 0)
+    assert np.allclose(np.diff(fixed) / np.diff(out), 20.0, rtol=0.2)  # the needle moves on, it does not jump
+    assert np.diff(out).max() < 2.5 * period  # no gap left, no burst left
+    assert out[-1] == pytest.approx(t[-1]) and out[0] == 0.0  # the ends stay where they were
+    uniform = np.arange(0, 1, 0.001)
+    t_same, d_same = retime_bursts(uniform, 5.0 * uniform)
+    assert np.array_equal(t_same, uniform) and np.array_equal(d_same, 5.0 * uniform)  # lab data is left alone
