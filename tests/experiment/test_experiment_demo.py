@@ -27,6 +27,9 @@ def test_demo_runs_series_and_writes_report(tmp_path: Path) -> None:
     # Self-contained: one embedded plot per trial plus the series summary, nothing fetched from elsewhere.
     assert page.count("data:image/png;base64,") >= len(result.series.trials) + 1
     assert "src=\"http" not in page
+    # Its tables: the per-trial summary (measured against predicted figures) and the statistics over trials.
+    assert f"Summary ({len(result.series.trials)} trial(s))" in page and page.count("<table") >= 2
+    assert "RMSE" in page and "peak" in page
     for t in result.series.trials:
         png = result.report.parent / f"{t.trial.slug}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
