@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 from pcnl_rig.drivers.ur.modes import RobotMode, SafetyMode
 from pcnl_rig.sim_doubles.ur.arm import SimArm
-from pcnl_rig.sim_doubles.ur.netutil import Listener, Writer
+from pcnl_rig.sim_doubles.ur.netutil import ClientServer, Writer
 
 BANNER = "Connected: Universal Robots Dashboard Server"
 UNLOCK_REFUSED = ("Cannot unlock protective stop until 5s after occurrence. "
@@ -25,7 +25,7 @@ POWER_ON_DELAY_S = 0.3
 BRAKE_RELEASE_DELAY_S = 0.3
 
 
-class DashboardServer:
+class DashboardServer(ClientServer):
     """Serves the dashboard on ``host:port``.
 
     :param major: controller major version: CB3 (3) lacks ``safetystatus`` and ``is in remote control``.
@@ -40,20 +40,7 @@ class DashboardServer:
         self.polyscope = polyscope
         self.remote_control = remote_control
         self.programs = programs
-        self.writers: list[Writer] = []
-        self._listener = Listener(host, port, self._serve, "dashboard")
-        self.port = self._listener.port
-
-    def start(self) -> None:
-        self._listener.start()
-
-    def close(self) -> None:
-        self._listener.close()
-        self.drop_all()
-
-    def drop_all(self) -> None:
-        for w in list(self.writers):
-            w.close()
+        super().__init__(host, port, "dashboard")
 
     def _serve(self, sock: socket.socket) -> None:
         writer = Writer(sock)

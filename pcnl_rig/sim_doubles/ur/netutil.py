@@ -83,3 +83,29 @@ class Writer:
         with self._lock:
             if not self.closed:
                 self._close_locked()
+
+
+class ClientServer:
+    """A listener and the writers of its clients, for servers whose clients each get one thread (:meth:`_serve`).
+
+    ``close`` stops accepting and drops every client; ``drop_all`` drops the clients only (fault injection).
+    """
+
+    def __init__(self, host: str, port: int, name: str) -> None:
+        self.writers: list[Writer] = []
+        self._listener = Listener(host, port, self._serve, name)
+        self.port = self._listener.port
+
+    def start(self) -> None:
+        self._listener.start()
+
+    def close(self) -> None:
+        self._listener.close()
+        self.drop_all()
+
+    def drop_all(self) -> None:
+        for w in list(self.writers):
+            w.close()
+
+    def _serve(self, sock: socket.socket) -> None:
+        raise NotImplementedError

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pcnl_rig.drivers.ur import control_program as cp
 from pcnl_rig.drivers.ur.rtde_codec import LEVEL_ERROR
 from pcnl_rig.sim_doubles.ur.arm import SimArm
-from pcnl_rig.sim_doubles.ur.netutil import Listener, Writer
+from pcnl_rig.sim_doubles.ur.netutil import ClientServer, Writer
 from pcnl_rig.sim_doubles.ur.programs import ControlProgram, ScriptError, parse_one_line
 
 ROBOT_MESSAGE = 20
@@ -30,27 +30,14 @@ def robot_text_message(text: str, t_ms: int) -> bytes:
     return struct.pack(">i", len(body) + 4) + body
 
 
-class SecondaryServer:
+class SecondaryServer(ClientServer):
     """Receives URScript on ``host:port``."""
 
     def __init__(self, arm: SimArm, host: str, port: int, remote_control: Callable[[], bool]) -> None:
         self.arm = arm
         self.remote_control = remote_control
-        self.writers: list[Writer] = []
         self.programs_received = 0
-        self._listener = Listener(host, port, self._serve, "secondary")
-        self.port = self._listener.port
-
-    def start(self) -> None:
-        self._listener.start()
-
-    def close(self) -> None:
-        self._listener.close()
-        self.drop_all()
-
-    def drop_all(self) -> None:
-        for w in list(self.writers):
-            w.close()
+        super().__init__(host, port, "secondary")
 
     def _serve(self, sock: socket.socket) -> None:
         writer = Writer(sock)
