@@ -88,13 +88,20 @@ def load_run(path: str | Path, topics: Sequence[str] | None = None) -> Run:
     :raises RunLoadError: the file is missing, is not an MCAP file, or holds nothing readable.
     """
     p = Path(path)
-    if not p.is_file():
-        raise RunLoadError(f"no recording at {p}")
+    return _build_run(p, scan_recording(p), set(topics) if topics is not None else None)
+
+
+def scan_recording(path: Path) -> ScanResult:
+    """Every readable record of the file at ``path`` (a crashed file's too), for the loader and ``inspect``.
+
+    :raises RunLoadError: the file is missing or is not an MCAP recording.
+    """
+    if not path.is_file():
+        raise RunLoadError(f"no recording at {path}")
     try:
-        res = scan(p)
+        return scan(path)
     except (McapError, OSError, ValueError) as err:
-        raise RunLoadError(f"{p} is not a readable MCAP recording: {err}") from err
-    return _build_run(p, res, set(topics) if topics is not None else None)
+        raise RunLoadError(f"{path} is not a readable MCAP recording: {err}") from err
 
 
 def _build_run(p: Path, res: ScanResult, wanted: set[str] | None) -> Run:

@@ -7,12 +7,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.exceptions import McapError
 
 from pcnl_rig.recording import topics as t
-from pcnl_rig.recording.loader import RunLoadError
+from pcnl_rig.recording.loader import scan_recording
 from pcnl_rig.recording.metadata import decode_metadata
-from pcnl_rig.recording.scan import scan
 
 #: Streams expected to be periodic; gaps are looked for in these only.
 PERIODIC_TOPICS = (t.UR_STATE, t.UR_TCP_POSE, t.FT300_WRENCH_RAW, t.FT300_WRENCH, t.NEEDLE, t.MODEL_PREDICTION)
@@ -72,12 +70,7 @@ def summarize(path: str | Path) -> RunSummary:
     :raises RunLoadError: the file is missing or not MCAP.
     """
     p = Path(path)
-    if not p.is_file():
-        raise RunLoadError(f"no recording at {p}")
-    try:
-        res = scan(p)
-    except (McapError, OSError, ValueError) as err:
-        raise RunLoadError(f"{p} is not a readable MCAP recording: {err}") from err
+    res = scan_recording(p)
     meta = {m.name: decode_metadata(m.metadata) for m in res.metadata}
     start = meta.get(t.RUN_START, {})
     stop = meta.get(t.RUN_STOP)
