@@ -29,7 +29,7 @@ from pcnl_rig.experiment.plan import build_plan
 from pcnl_rig.experiment.protocol import protocol_from_dict
 from pcnl_rig.experiment.runner import Runner
 from pcnl_rig.experiment.safety import SafetyLimits, SafetyMonitor
-from pcnl_rig.model.presets import preset
+from pcnl_rig.model.presets import friction_scaled, preset
 from pcnl_rig.sim_doubles.simrig import SimRig
 from pcnl_rig.sim_doubles.world import GelScene
 
@@ -68,14 +68,6 @@ def latency_many(samples: int) -> None:
     _stats("latency", latencies)
 
 
-def _stiff_gel() -> Any:
-    p = preset("gel10")
-    layers = [layer.model_copy(update={"friction_coulomb_pos_n_m": layer.friction_coulomb_pos_n_m * 30,
-                                       "friction_static_pos_n_m": layer.friction_static_pos_n_m * 30})
-              for layer in p.tissue.layers]
-    return p.model_copy(update={"tissue": p.tissue.model_copy(update={"layers": layers})})
-
-
 def real_trips(n: int) -> None:
     print(f"2. real force trips at 20 mm/s in stiff simulated gel, {n} fresh sites (limit 5 N):")
     data = copy.deepcopy(tomllib.loads((ROOT / "protocols" / "thesis-depth-series.toml").read_text("utf-8")))
@@ -89,7 +81,8 @@ def real_trips(n: int) -> None:
     data["series"].update(speeds_mm_s=[20.0], depths_mm=[40.0], repeats=n, on_trip="continue")
     protocol = protocol_from_dict(data, "<benchmark protocol>")
     scene = GelScene.from_sites([s.surface for s in protocol.sites])
-    with SimRig(scene, params=_stiff_gel(), seed=1) as sim, tempfile.TemporaryDirectory() as tmp:
+    with SimRig(scene, params=friction_scaled(preset("gel10"), 30), seed=1) as sim, \
+            tempfile.TemporaryDirectory() as tmp:
         rig = sim.rig
         plan = build_plan(protocol, rig, start=sim.home_pose())
         result = Runner(lambda: connect_rig(rig), plan, Path(tmp) / "s", {"operator": "benchmark"},

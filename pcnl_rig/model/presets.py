@@ -100,3 +100,16 @@ def preset(name: str) -> ModelParams:
         return builders[name]()
     except KeyError:
         raise ConfigError(f"unknown model preset {name!r}; known presets: {', '.join(PRESETS)}") from None
+
+
+def friction_scaled(params: ModelParams, factor: float) -> ModelParams:
+    """``params`` with every layer's shaft friction (static and Coulomb, insertion side) scaled by ``factor``.
+
+    Not a material: a way to make simulated gel resist enough to cross a force limit for real (safety tests and
+    the stop-latency benchmark).
+    """
+    layers = [layer.model_copy(update={"friction_coulomb_pos_n_m": layer.friction_coulomb_pos_n_m * factor,
+                                       "friction_static_pos_n_m": layer.friction_static_pos_n_m * factor})
+              for layer in params.tissue.layers]
+    return params.model_copy(update={"tissue": params.tissue.model_copy(update={"layers": layers})})
+

@@ -22,7 +22,7 @@ from pcnl_rig.experiment.index import read_index
 from pcnl_rig.experiment.plan import build_plan
 from pcnl_rig.experiment.protocol import Protocol
 from pcnl_rig.experiment.runner import Runner, SeriesResult
-from pcnl_rig.model.presets import preset
+from pcnl_rig.model.presets import friction_scaled, preset
 from pcnl_rig.recording.loader import load_run
 from pcnl_rig.records import RobotState
 from pcnl_rig.sim_doubles.simrig import SimRig
@@ -109,11 +109,7 @@ def test_full_series_succeeds_and_every_file_loads(tmp_path: Path, make_protocol
 
 def _stiff_gel() -> Any:
     """Gel with 30× the shaft friction: tens of newtons within 20 mm, to cross a force limit for real."""
-    p = preset("gel10")
-    layers = [layer.model_copy(update={"friction_coulomb_pos_n_m": layer.friction_coulomb_pos_n_m * 30,
-                                       "friction_static_pos_n_m": layer.friction_static_pos_n_m * 30})
-              for layer in p.tissue.layers]
-    return p.model_copy(update={"tissue": p.tissue.model_copy(update={"layers": layers})})
+    return friction_scaled(preset("gel10"), 30)
 
 
 def test_force_over_limit_stops_arm_retracts_and_records_trip(tmp_path: Path,

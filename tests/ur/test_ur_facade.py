@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import make_ur5
+from ur_helpers import make_ur5
 
 from pcnl_rig.drivers.ur import control_program as cp
 from pcnl_rig.drivers.ur import rtde_codec as c

@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import make_ur5
+from ur_helpers import make_ur5
 
 from pcnl_rig.sim_doubles.ur import URControllerDouble
 

@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 from pcnl_rig.drivers.ur.modes import RobotMode, SafetyMode
 from pcnl_rig.sim_doubles.ur.arm import SimArm
-from pcnl_rig.sim_doubles.ur.netutil import ClientServer, Writer
+from pcnl_rig.sim_doubles.ur.netutil import ClientServer, Writer, recv_lines
 
 BANNER = "Connected: Universal Robots Dashboard Server"
 UNLOCK_REFUSED = ("Cannot unlock protective stop until 5s after occurrence. "
@@ -46,24 +46,13 @@ class DashboardServer(ClientServer):
         writer = Writer(sock)
         self.writers.append(writer)
         writer.send((BANNER + "\n").encode())
-        buf = b""
         try:
-            while not writer.closed:
-                try:
-                    chunk = sock.recv(4096)
-                except OSError:
-                    break
-                if not chunk:
-                    break
-                buf += chunk
-                while b"\n" in buf:
-                    line, buf = buf.split(b"\n", 1)
-                    cmd = line.decode("utf-8", "replace").strip()
-                    reply = self.handle(cmd)
-                    writer.send((reply + "\n").encode())
-                    if cmd == "quit":
-                        writer.close()
-                        return
+            for line in recv_lines(sock, writer, 4096):
+                cmd = line.decode("utf-8", "replace").strip()
+                reply = self.handle(cmd)
+                writer.send((reply + "\n").encode())
+                if cmd == "quit":
+                    return
         finally:
             writer.close()
             with contextlib.suppress(ValueError):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import socket
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 #: A client whose unsent backlog grows past this is dropped, as a controller drops a client that stops reading.
 MAX_BACKLOG = 1 << 20
@@ -109,3 +109,19 @@ class ClientServer:
 
     def _serve(self, sock: socket.socket) -> None:
         raise NotImplementedError
+
+
+def recv_lines(sock: socket.socket, writer: Writer, bufsize: int = 65536) -> Iterator[bytes]:
+    """The ``\n``-terminated lines a client sends (without the ``\n``), until it hangs up or its writer closes."""
+    buf = b""
+    while not writer.closed:
+        try:
+            chunk = sock.recv(bufsize)
+        except OSError:
+            return
+        if not chunk:
+            return
+        buf += chunk
+        while b"\n" in buf:
+            line, buf = buf.split(b"\n", 1)
+            yield line

@@ -12,7 +12,7 @@ from pcnl_rig.drivers.ur import rtde_codec as c
 from pcnl_rig.drivers.ur.rtde_variables import INPUT_VARIABLES, OUTPUT_VARIABLES, UPPER_REGISTER_RANGE
 from pcnl_rig.errors import DecodeError
 from pcnl_rig.sim_doubles.ur.arm import SimArm
-from pcnl_rig.sim_doubles.ur.netutil import Listener, Writer
+from pcnl_rig.sim_doubles.ur.netutil import ClientServer, Writer
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +48,7 @@ def _register_index(name: str) -> int | None:
     return None
 
 
-class RTDEServer:
+class RTDEServer(ClientServer):
     """Serves RTDE on ``host:port``; :meth:`publish` is called by the control loop once per cycle.
 
     :param base_hz: the controller's own cycle rate (125 on a CB3, 500 on an e-Series).
@@ -65,15 +65,7 @@ class RTDEServer:
         self.sessions: list[Session] = []
         self._lock = threading.Lock()
         self._owners: dict[str, Session] = {}
-        self._listener = Listener(host, port, self._serve, "rtde")
-        self.port = self._listener.port
-
-    def start(self) -> None:
-        self._listener.start()
-
-    def close(self) -> None:
-        self._listener.close()
-        self.drop_all()
+        super().__init__(host, port, "rtde")
 
     def drop_all(self) -> None:
         """Close every client connection (fault injection, shutdown)."""

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pcnl_rig.drivers.ur import control_program as cp
 from pcnl_rig.drivers.ur.rtde_codec import LEVEL_ERROR
 from pcnl_rig.sim_doubles.ur.arm import SimArm
-from pcnl_rig.sim_doubles.ur.netutil import ClientServer, Writer
+from pcnl_rig.sim_doubles.ur.netutil import ClientServer, Writer, recv_lines
 from pcnl_rig.sim_doubles.ur.programs import ControlProgram, ScriptError, parse_one_line
 
 ROBOT_MESSAGE = 20
@@ -42,29 +42,19 @@ class SecondaryServer(ClientServer):
     def _serve(self, sock: socket.socket) -> None:
         writer = Writer(sock)
         self.writers.append(writer)
-        buf = b""
         program: list[str] | None = None
         try:
-            while not writer.closed:
-                try:
-                    chunk = sock.recv(65536)
-                except OSError:
-                    break
-                if not chunk:
-                    break
-                buf += chunk
-                while b"\n" in buf:
-                    raw, buf = buf.split(b"\n", 1)
-                    line = raw.decode("utf-8", "replace").rstrip("\r")
-                    if program is None and (line.startswith("def ") or line.startswith("sec ")):
-                        program = [line]
-                    elif program is not None:
-                        program.append(line)
-                        if line.rstrip() == "end":
-                            self._run_program("\n".join(program) + "\n", writer)
-                            program = None
-                    elif line.strip():
-                        self._run_line(line, writer)
+            for raw in recv_lines(sock, writer):
+                line = raw.decode("utf-8", "replace").rstrip("\r")
+                if program is None and (line.startswith("def ") or line.startswith("sec ")):
+                    program = [line]
+                elif program is not None:
+                    program.append(line)
+                    if line.rstrip() == "end":
+                        self._run_program("\n".join(program) + "\n", writer)
+                        program = None
+                elif line.strip():
+                    self._run_line(line, writer)
         finally:
             writer.close()
             with contextlib.suppress(ValueError):

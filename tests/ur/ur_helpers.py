@@ -1,0 +1,14 @@
+"""Helpers for the UR tests (a module of its own: test modules cannot import one directory's conftest reliably)."""
+
+from __future__ import annotations
+
+from pcnl_rig.drivers.ur.ur5 import UR5
+from pcnl_rig.sim_doubles.ur import URControllerDouble
+
+
+def make_ur5(d: URControllerDouble, **kwargs: object) -> UR5:
+    """A facade pointed at the double (not yet connected)."""
+    options: dict[str, object] = {"frequency_hz": d.frequency_hz, "watchdog_min_hz": 5.0}
+    options.update(kwargs)
+    return UR5(d.host, rtde_port=d.rtde_port, dashboard_port=d.dashboard_port,
+               secondary_port=d.secondary_port, **options)  # type: ignore[arg-type]
