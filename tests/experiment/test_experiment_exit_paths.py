@@ -132,11 +132,14 @@ def sim_serve(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
 
 
 @pytest.mark.parametrize(("signum", "code", "words"), [
+    (signal.SIGINT, 130, "Ctrl-C"),  # a real Ctrl-C from outside, twice
     (signal.SIGTERM, 143, "SIGTERM"),
     (signal.SIGHUP, 129, "SIGHUP"),
 ])
-def test_sigterm_and_sighup_take_the_ctrl_c_path(sim_serve: Path, tmp_path: Path, signum: int, code: int,
-                                                 words: str) -> None:
+def test_a_stop_signal_twice_stops_the_arm_and_closes_the_files(sim_serve: Path, tmp_path: Path, signum: int,
+                                                                code: int, words: str) -> None:
+    """SIGTERM and SIGHUP take the Ctrl-C path: the arm stopped, every file closed with an ``abort`` run_stop naming
+    the signal, exit 128 + signal; the second signal must not cut that short."""
     data = fast_protocol_dict()
     data["series"]["depths_mm"] = [60.0]
     data["insertion"]["speed_mm_s"] = 20.0  # 3 s of insertion: time to signal it
@@ -158,7 +161,8 @@ def test_sigterm_and_sighup_take_the_ctrl_c_path(sim_serve: Path, tmp_path: Path
     series_dir = next(out.iterdir())
     series = load_run(series_dir / "series.mcap")
     stop = series.metadata["run_stop"]
-    assert series.status == "abort" and words in str(stop["reason"]) and stop["signal"] == words
+    assert series.status == "abort" and words in str(stop["reason"])
+    assert stop["signal"] == signal.Signals(signum).name
     trial = load_run(next(series_dir.glob("trial_001_*.mcap")))
     assert trial.status == "abort" and not trial.crashed and words in str(trial.metadata["run_stop"]["reason"])
     state = trial["/ur/state"]
