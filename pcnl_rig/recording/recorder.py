@@ -41,6 +41,7 @@ from pcnl_rig.recording import topics as t
 from pcnl_rig.recording.filelock import hold_write_lock
 from pcnl_rig.recording.metadata import encode_metadata
 from pcnl_rig.recording.schemas import schema_bytes
+from pcnl_rig.recording.write_failure import os_reason
 from pcnl_rig.records import RobotState, Wrench, WrenchSample
 from pcnl_rig.timebase import HostClock, monotonic_ns, wall_ns
 
@@ -504,6 +505,12 @@ class Recorder:
 
     def _fail(self, err: BaseException) -> None:
         """Record the failure, then announce it: check() raises before any listener or waiter hears of it."""
+        if not isinstance(err, OSError):  # the writer's own error: add the OS's words for what went wrong
+            reason = os_reason(self.path, self._file.fileno() if not self._file.closed else None)
+            if reason:
+                wrapped = RecordingError(f"{err}: {reason}")
+                wrapped.__cause__ = err
+                err = wrapped
         self._error = err
         failure = self._failure()
         for listener in list(self._failure_listeners):

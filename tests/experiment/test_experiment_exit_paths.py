@@ -84,8 +84,9 @@ def test_disk_full_mid_insertion_stops_the_arm_within_one_sample_period(
     first = result.trials[0]
     trip = first.trip
     assert trip is not None and trip.monitor == "recording", result.reason
-    # The writer (foxglove-sdk's MCAP writer) names an I/O error, not always the OS's words for it.
+    # The writer (foxglove-sdk's MCAP writer) names an I/O error without the OS's words for it: the recorder adds them.
     assert "last depth" in trip.message and "failed" in trip.message and first.trial.slug in trip.message
+    assert "file-size limit" in trip.message, trip.message
     # The stop went out within one sample period of the write that failed (the writer reports at once).
     print(f"disk full: failed write → stop written {trip.stop_latency_ms:.3f} ms, at {trip.depth_at_trip_mm:.1f} mm")
     assert trip.stop_latency_ms < SAMPLE_PERIOD_MS, trip.stop_latency_ms
