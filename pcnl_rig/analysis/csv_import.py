@@ -9,13 +9,17 @@ Lab exports come in many shapes; the reader takes what spreadsheets and DAQ soft
   locales: ``0,125``) is recognised from the data rows;
 - a units row under the header (``s;mm;N``, ``[ms]``, ``(mN)``) is skipped, and its units are used when
   ``--units`` is not given (a ``--units`` that contradicts it is refused);
+- without ``--csv-columns``, when the file has no ``time_s``/``displacement_mm``/``force_N`` columns, the header is
+  read as people write it — ``Time (s)``, ``position [mm]``, ``Force_mN``, ``Fz`` — one column for each quantity,
+  with the unit in the name used like a units row; a file without a header row is refused with the header to add;
 - a time column that cannot be seconds — a sample interval above :data:`MAX_SAMPLE_INTERVAL_S`, as milliseconds
   read as seconds give — is refused with the unit that would fit in the message.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
@@ -47,6 +51,8 @@ class CsvMapping:
     force_sign: float = 1.0
     #: The units were given explicitly (``--units``); otherwise a units row in the file may set them.
     units_given: bool = False
+    #: The columns were given explicitly (``--csv-columns``); otherwise the header may be recognised.
+    columns_given: bool = False
 
     @classmethod
     def from_cli(cls, columns: str | None, units: str | None, force_sign: float = 1.0) -> CsvMapping:
@@ -56,7 +62,7 @@ class CsvMapping:
         """
         cols = _triple(columns, "--csv-columns", (cls.time_col, cls.displacement_col, cls.force_col))
         unit = _triple(units, "--units", (cls.time_unit, cls.displacement_unit, cls.force_unit))
-        m = cls(*cols, *unit, force_sign=force_sign, units_given=units is not None)
+        m = cls(*cols, *unit, force_sign=force_sign, units_given=units is not None, columns_given=columns is not None)
         m.check_units()
         return m
 
@@ -139,24 +145,87 @@ def _unit(cell: str) -> str:
     return _UNIT_ALIASES.get(text, _UNIT_ALIASES.get(text.lower(), text))
 
 
-def _read(path: Path, usecols: Sequence[str]) -> tuple[pd.DataFrame, dict[str, str]]:
-    """The three columns, and the units a units row gives for them (empty without one)."""
+#: Words a header uses for each quantity (lower case, without the unit).
+_ROLE_WORDS = {
+    "time": {"time", "t", "timestamp", "elapsed", "elapsed time", "zeit", "tijd", "temps"},
+    "displacement": {"displacement", "disp", "position", "pos", "depth", "insertion depth", "stroke", "extension",
+                     "x", "z", "distance", "verplaatsing", "weg"},
+    "force": {"force", "f", "fx", "fz", "load", "axial force", "kraft", "kracht", "force x", "force z"},
+}
+_ROLE_UNITS = {"time": TIME_UNITS, "displacement": LENGTH_UNITS, "force": FORCE_UNITS}
+
+
+def _name_and_unit(cell: str) -> tuple[str, str | None]:
+    """``"Time (s)"`` → ("time", "s"); ``"force_mN"`` → ("force", "mN"); ``"Depth"`` → ("depth", None)."""
+    text = cell.strip().strip('"')
+    match = re.fullmatch(r"(.*?)[\s_]*[\[(]\s*([^\])]*?)\s*[\])]", text)
+    if match:
+        return match.group(1).strip().lower(), _unit(match.group(2))
+    name, _, tail = text.rpartition("_")
+    if name and any(_unit(tail) in table for table in _ROLE_UNITS.values()):
+        return name.strip().lower(), _unit(tail)
+    return text.lower(), None
+
+
+def _recognise(path: Path, header: list[str], m: CsvMapping) -> tuple[CsvMapping, dict[str, str]]:
+    """Find one time, displacement and force column in a header, and the units their names give.
+
+    :raises ConfigError: when a quantity has no column or more than one, naming the columns and the fix.
+    """
+    chosen: dict[str, str] = {}
+    units: dict[str, str] = {}
+    for role, words in _ROLE_WORDS.items():
+        hits = []
+        for cell in header:
+            name, unit = _name_and_unit(cell)
+            if name.replace("_", " ") in words and (unit is None or unit in _ROLE_UNITS[role]):
+                hits.append((cell, unit))
+        if len(hits) != 1:
+            found = "none" if not hits else "several: " + ", ".join(c for c, _ in hits)
+            raise ConfigError(f"{path}: no column {m.time_col!r}, {m.displacement_col!r}, {m.force_col!r} and "
+                              f"no single {role} column in the header ({found}); columns in the file: "
+                              f"{', '.join(header) or 'none'} (choose them with --csv-columns time,displacement,force)")
+        cell, unit = hits[0]
+        chosen[role] = cell
+        if unit is not None:
+            units[cell] = unit
+    from dataclasses import replace
+
+    return replace(m, time_col=chosen["time"], displacement_col=chosen["displacement"],
+                   force_col=chosen["force"]), units
+
+
+def _read(path: Path, m: CsvMapping) -> tuple[pd.DataFrame, dict[str, str], CsvMapping]:
+    """The three columns, the units a units row or the header's names give for them, and the mapping used."""
     try:
         dialect = _dialect(path)
         header = [str(c) for c in pd.read_csv(path, nrows=0, sep=dialect.sep).columns]
+        first_row = _head_lines(path, 1)[0].split(dialect.sep)  # as written: pandas renames repeated cells
+        if header and all(_is_number(c, dialect.decimal) for c in first_row if c.strip()):
+            raise ConfigError(f"{path}: the first row holds numbers, not column names: the file has no header row "
+                              f"(add one, e.g. {m.time_col},{m.displacement_col},{m.force_col})")
+        usecols = [m.time_col, m.displacement_col, m.force_col]
+        header_units: dict[str, str] = {}
         missing = [c for c in usecols if c not in header]
-        if missing:
+        if missing and not m.columns_given:
+            m, header_units = _recognise(path, header, m)
+            usecols = [m.time_col, m.displacement_col, m.force_col]
+        elif missing:
             raise ConfigError(f"{path}: no column {', '.join(map(repr, missing))}; columns in the file: "
                               f"{', '.join(header) or 'none'} (choose them with --csv-columns time,displacement,force)")
         frame = pd.read_csv(path, usecols=list(usecols), sep=dialect.sep, decimal=dialect.decimal,
                             skiprows=[1] if dialect.units_row is not None else None)
-        units: dict[str, str] = {}
+        units = dict(header_units)
         if dialect.units_row is not None:
             for c in usecols:
                 i = header.index(c)
                 if i < len(dialect.units_row) and dialect.units_row[i]:
-                    units[c] = _unit(dialect.units_row[i])
-        return frame, units
+                    row_unit = _unit(dialect.units_row[i])
+                    if units.get(c, row_unit) != row_unit:
+                        raise ConfigError(f"{path}: column {c!r} names the unit {units[c]!r} but the units row "
+                                          f"says {row_unit!r}")
+                    units[c] = row_unit
+        return frame, units, m
     except (ConfigError, RigError):
         raise  # already worded for the user (and a ValueError, which the next clause would re-wrap)
     except FileNotFoundError as err:
@@ -217,7 +286,7 @@ def import_csv(path: str | Path, mapping: CsvMapping | None = None, *, contact_o
     m = mapping or CsvMapping()
     m.check_units()
     p = Path(path)
-    raw, file_units = _read(p, (m.time_col, m.displacement_col, m.force_col))
+    raw, file_units, m = _read(p, m)
     m = _with_file_units(m, file_units, p)
     try:
         t_raw = raw[m.time_col].to_numpy(dtype=float)

@@ -40,9 +40,47 @@ def test_columns_units_and_sign_are_applied(tmp_path: Path) -> None:
 
 
 def test_missing_column_names_what_the_file_has(tmp_path: Path) -> None:
-    path = _write(tmp_path / "y.csv", np.arange(20.0), np.arange(20.0), np.arange(20.0), ("t", "x", "F"))
-    with pytest.raises(ConfigError, match=r"columns in the file: t, x, F"):
+    path = _write(tmp_path / "y.csv", np.arange(20.0), np.arange(20.0), np.arange(20.0), ("a", "b", "c"))
+    with pytest.raises(ConfigError, match=r"no single time column.*columns in the file: a, b, c.*--csv-columns"):
         import_csv(path)
+    # Columns named on the command line are used as given, never guessed.
+    with pytest.raises(ConfigError, match=r"no column 'time'.*columns in the file: a, b, c"):
+        import_csv(path, CsvMapping.from_cli("time,b,c", None))
+
+
+@pytest.mark.parametrize(("names", "t_scale", "d_scale", "f_scale"), [
+    (("Time (s)", "Position (mm)", "Force (N)"), 1.0, 1.0, 1.0),
+    (("time [ms]", "Depth [m]", "Force [mN]"), 1e3, 1e-3, 1e3),
+    (("t", "x", "F"), 1.0, 1.0, 1.0),
+    (("time_s", "position_mm", "force_mN"), 1.0, 1.0, 1e3),  # one of the usual names differs: all are read
+])
+def test_a_header_as_people_write_it_is_recognised_with_its_units(
+        tmp_path: Path, names: tuple[str, str, str], t_scale: float, d_scale: float, f_scale: float) -> None:
+    t = np.arange(0.0, 2.0, 0.001)
+    d = 5.0 * t  # mm
+    f = 0.1 * d  # N
+    path = _write(tmp_path / "lab.csv", t * t_scale, d * d_scale, f * f_scale, names)
+    needle = import_csv(path).topics["/needle"]
+    assert needle.index[-1] == pytest.approx(t[-1])
+    assert needle["depth_mm"].iloc[-1] == pytest.approx(d[-1])
+    assert needle["axial_force_n"].iloc[-1] == pytest.approx(f[-1])
+
+
+def test_two_candidate_columns_and_a_missing_header_are_refused_with_the_fix(tmp_path: Path) -> None:
+    t = np.arange(0.0, 1.0, 0.01)
+    both = tmp_path / "two_forces.csv"
+    pd.DataFrame({"time (s)": t, "z (mm)": t, "Fx (N)": t, "Fz (N)": t}).to_csv(both, index=False)
+    with pytest.raises(ConfigError, match=r"no single force column in the header \(several: Fx \(N\), Fz \(N\)\)"):
+        import_csv(both)
+    bare = tmp_path / "no_header.csv"
+    pd.DataFrame({"a": t, "b": t, "c": t}).to_csv(bare, index=False, header=False)
+    with pytest.raises(ConfigError, match=r"no header row \(add one, e.g. time_s,displacement_mm,force_N\)"):
+        import_csv(bare)
+    # A unit in a column's name that its units row contradicts is refused, not silently picked.
+    clash = tmp_path / "clash.csv"
+    clash.write_text("Time (s),Position (mm),Force (N)\nms,mm,N\n" + "".join(f"{i},{i},{i}\n" for i in range(20)))
+    with pytest.raises(ConfigError, match=r"names the unit 's' but the units row says 'ms'"):
+        import_csv(clash)
 
 
 def test_bad_options_and_files_are_reported(tmp_path: Path) -> None:
