@@ -31,7 +31,18 @@ def to_model_params(fit: OkamuraParams, base: ModelParams, *, max_depth_mm: floa
     out = notes if notes is not None else []
     layer = base.tissue.layers[0]
     xp = fit.puncture_depth_mm if math.isfinite(fit.puncture_depth_mm) else fit.puncture_travel_mm()
-    k_eff = 1000.0 * fit.puncture_force_n / xp if math.isfinite(xp) and xp > 0 else 1000.0 * fit.a1_n_per_mm
+    puncture_force_n = fit.puncture_force_n
+    if math.isfinite(xp) and xp <= 0:
+        # The fit reads the puncture as at the contact (a drop inside the sensor's noise): the runs say nothing of a
+        # loading curve before it.  A threshold with the pre-puncture slope would leave a model that never punctures
+        # (no cutting, no shaft friction): the model punctures on contact, on the base set's stiffness.
+        out.append(f"the fit puts the puncture at the contact ({xp:.3g} mm): the model punctures on contact, with "
+                   "the base set's stiffness")
+        k_eff, puncture_force_n = _series(layer.contact_stiffness, layer.stiffness), 0.0
+    elif math.isfinite(xp):
+        k_eff = 1000.0 * fit.puncture_force_n / xp
+    else:
+        k_eff = 1000.0 * fit.a1_n_per_mm
     if not k_eff > 0:
         out.append(f"fitted stiffness {k_eff:.3g} N/m is not positive; kept the base set's")
         k_eff = _series(layer.contact_stiffness, layer.stiffness)
@@ -56,7 +67,7 @@ def to_model_params(fit: OkamuraParams, base: ModelParams, *, max_depth_mm: floa
         "thickness_m": min(thickness_m, 1.0),
         "stiffness": layer.stiffness * scale,
         "contact_stiffness": layer.contact_stiffness * scale,
-        "puncture_force_n": max(fit.puncture_force_n, 1e-3),
+        "puncture_force_n": max(puncture_force_n, 1e-3),
         "cutting_force_n": nonneg(fit.cutting_force_n, "cutting force"),
         "friction_coulomb_pos_n_m": cp,
         "friction_coulomb_neg_n_m": cn,

@@ -70,6 +70,10 @@ class SegmentOptions:
     #: The advance speed, when known (a rig run's protocol says it); None: estimated from the velocity.  On a rig run
     #: the approach to the stand-off is faster than the insertion and can dominate the estimate.
     speed_mm_s: float | None = None
+    #: The insertion stroke's time span (s on the trace), when known (a rig run's events frame its insert phase);
+    #: None: found from the velocity.  The velocity of a recorded approach and settle carries jitter (samples bunched
+    #: by a busy host) that can look like a retraction before the insertion has begun.
+    stroke_window_s: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -187,23 +191,28 @@ def segment(trace: NeedleTrace, options: SegmentOptions | None = None,
     retracting = v < -opt.motion_fraction * speed
 
     first_move = int(np.argmax(advancing))
-    # Deepest point of the first insertion stroke: the maximum depth before the first retraction after it.
-    after = np.flatnonzero(retracting[first_move:])
-    stroke_end = first_move + int(after[0]) if after.size else n
-    end = first_move + int(np.argmax(trace.depth_mm[first_move:stroke_end]))
+    if opt.stroke_window_s is not None:
+        lo, hi = np.searchsorted(trace.t_s, opt.stroke_window_s)
+        stroke_start, stroke_end = min(int(lo), n - 1), max(int(hi), int(lo) + 1)
+    else:
+        # The first insertion stroke: from the first advance to the first retraction after it.
+        stroke_start = first_move
+        after = np.flatnonzero(retracting[first_move:])
+        stroke_end = first_move + int(after[0]) if after.size else n
+    end = stroke_start + int(np.argmax(trace.depth_mm[stroke_start:stroke_end]))  # its deepest point
 
     quiet = slice(0, first_move) if first_move >= 10 else slice(0, max(10, min(50, n // 50)))
     band = noise_band(trace.force_n, trace.sample_rate_hz, quiet, speed, opt.smooth_s)
     smooth_n = band.smooth_n
     f = moving_average(trace.force_n, smooth_n)
     if opt.surface_depth_mm is not None:
-        reached = np.flatnonzero(trace.depth_mm[first_move:end + 1] >= opt.surface_depth_mm)
+        reached = np.flatnonzero(trace.depth_mm[stroke_start:end + 1] >= opt.surface_depth_mm)
         if reached.size == 0:
             raise RigError(f"{trace.name}: the tip never reaches the surface (depth {opt.surface_depth_mm:g} mm)")
-        contact = first_move + int(reached[0])
+        contact = stroke_start + int(reached[0])
     else:
         contact_thr = band.contact_threshold(opt.contact_threshold_n)
-        found_contact = first_above(trace.force_n, band, contact_thr, first_move, end + 1)
+        found_contact = first_above(trace.force_n, band, contact_thr, stroke_start, end + 1)
         if found_contact is None:
             raise RigError(f"{trace.name}: the force never rises {contact_thr:.3g} N above its baseline during the "
                            "insertion: no tissue contact found")

@@ -112,5 +112,6 @@ def measured_run(run: RunLike, options: SegmentOptions | None = None, name: str 
     if ins is None or found is None:
         return MeasuredRun(trace, opt)
     ev, t_samples = found
-    return MeasuredRun(trace, replace(opt, surface_depth_mm=0.0, speed_mm_s=ins.speed_mm_s),
+    return MeasuredRun(trace, replace(opt, surface_depth_mm=0.0, speed_mm_s=ins.speed_mm_s,
+                                      stroke_window_s=(ins.t_start_s, ins.t_end_s)),
                        punctures_on_trace(ev, t_samples, trace), registered=True)

@@ -75,7 +75,7 @@ def serve_forever(args: argparse.Namespace) -> int:
     from pcnl_rig.config import rig_to_toml
     from pcnl_rig.experiment.protocol import load_protocol
     from pcnl_rig.sim_doubles.fault_control import ControlServer, FaultControl, parse_assignments
-    from pcnl_rig.sim_doubles.simrig import SimRig
+    from pcnl_rig.sim_doubles.simrig import SIM_STALE_S, SimRig
     from pcnl_rig.sim_doubles.world import GelScene
 
     ft300_faults, ur_faults = parse_assignments(args.fault)  # a bad --fault is refused before anything starts
@@ -111,8 +111,8 @@ def serve_forever(args: argparse.Namespace) -> int:
         info["control"] = control.announce()
         rig_text = (
             "# A rig file for the simulated devices of 'pcnl-rig sim serve' (they stop when it does).\n"
-            "# Its stream timing allows 1 s of silence: doubles on a shared machine can be descheduled for a few\n"
-            "# hundred ms, which real devices never are. A rig file for hardware keeps 0.1 s (rigs/example.toml).\n"
+            f"# Its stream timing allows {SIM_STALE_S:g} s of silence: doubles on a shared machine can be descheduled\n"
+            "# for up to a second, as real devices never are. Hardware rig files keep 0.1 s (rigs/example.toml).\n"
             + rig_to_toml(sim.rig)
         )
         if args.rig_out is not None:

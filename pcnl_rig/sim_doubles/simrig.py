@@ -22,13 +22,14 @@ if TYPE_CHECKING:
     from pcnl_rig.model import ModelParams
 
 #: Stream timing of a rig file for the doubles.  The doubles run as ordinary processes on a general-purpose, often
-#: virtual and shared, machine, which can deschedule them for 100–350 ms (seen here with a bare 10 ms sleep loop),
-#: where a real controller and sensor never pause.  So the simulated rig allows 1 s of silence before a stream
-#: counts as stale and feeds the control program's watchdog at ≥ 2 Hz.  Injected stalls and drops still trip it;
-#: a rig file for hardware keeps its own, tight values (100 ms, 10 Hz).  The drivers' own stall detection follows
-#: the same limits (one limit per stream, in the rig file's [limits]).
-SIM_STALE_S = 1.0
-SIM_WATCHDOG_MIN_HZ = 2.0
+#: virtual and shared, machine, which can deschedule them where a real controller and sensor never pause: 100–350 ms
+#: with a bare 10 ms sleep loop, and a 1003 ms gap in the FT300 double's stream at load average 9–10 on 2 cores (a
+#: README flow test, which then tripped on stale_force).  So the simulated rig allows 2 s of silence before a stream
+#: counts as stale and feeds the control program's watchdog at ≥ 1 Hz (the least the rig file allows).  Injected
+#: stalls and drops still trip it; a rig file for hardware keeps its own, tight values (100 ms, 10 Hz).  The drivers'
+#: own stall detection follows the same limits (one limit per stream, in the rig file's [limits]).
+SIM_STALE_S = 2.0
+SIM_WATCHDOG_MIN_HZ = 1.0
 
 #: The rig-file name of a simulated rig around the default scene (``pcnl-rig sim serve``): a dry run against such a
 #: rig file knows the gel under every site and says which sites have none.  Another scene gets another name.

@@ -9,12 +9,13 @@ from typing import Any
 
 from pcnl_rig.config import LimitsConfig
 from pcnl_rig.recording.loader import RunLoadError, load_run
+from pcnl_rig.sim_doubles.simrig import SIM_STALE_S
 
 ROOT = Path(__file__).resolve().parents[2]
 DEPTH_PROTOCOL = ROOT / "protocols" / "thesis-depth-series.toml"
 
-#: A rig whose stale-stream limit allows the fast protocol's 1 s.
-TEST_LIMITS = LimitsConfig(force_stale_s=1.0, robot_stale_s=1.0)
+#: The stale-stream limits of a simulated rig's file (a shared machine can deschedule the doubles for up to a second).
+TEST_LIMITS = LimitsConfig(force_stale_s=SIM_STALE_S, robot_stale_s=SIM_STALE_S)
 
 
 def fast_protocol_dict() -> dict[str, Any]:

@@ -17,6 +17,7 @@ from pcnl_rig.drivers.ur.ur5 import UR5
 from pcnl_rig.errors import DeviceFault, RigTimeoutError
 from pcnl_rig.records import Pose, RobotState
 from pcnl_rig.sim_doubles.ur import URControllerDouble, URFaults
+from pcnl_rig.sim_doubles.ur.controller import UPTIME_AT_START_S
 from pcnl_rig.timebase import monotonic_ns
 
 
@@ -296,10 +297,19 @@ def test_stop_falls_back_to_the_dashboard_when_rtde_is_down(double: URController
 
 def test_scheduled_faults_happen_at_their_time() -> None:
     faults = URFaults(drop_connection_at_s=0.5, protective_stop_at_s=1.5)
+    states: list[RobotState] = []
     with URControllerDouble(frequency_hz=500.0, faults=faults) as d, make_ur5(d) as ur:
+        ur.subscribe(states.append)
         assert _wait_until(lambda: ur.rtde.reconnects >= 1, 5)
         assert _wait_until(lambda: ur.protective_stopped, 5)
-        assert d.arm.protective_stop_t == pytest.approx(1.5, abs=0.01)
+        stop_t = d.arm.protective_stop_t
+    # On the controller's own clock: the stop came on the first cycle at or after 1.5 s (a busy machine may make the
+    # double skip cycles, never fire early), and the first package that shows it carries that cycle's time.
+    assert stop_t is not None and stop_t >= 1.5
+    seen = list(states)
+    first = next(i for i, s in enumerate(seen) if s.protective_stopped)
+    assert seen[first].controller_time_s == pytest.approx(UPTIME_AT_START_S + stop_t, abs=1e-9)
+    assert first > 0 and seen[first - 1].controller_time_s < UPTIME_AT_START_S + 1.5
 
 
 def test_emergency_stop_during_a_move_is_reported() -> None:

@@ -269,13 +269,14 @@ class SimArm:
         if self.moving or np.any(self.speed):
             self.stopl(decel if decel is not None else self.program_stop_decel)
 
-    def protective_stop(self, why: str) -> None:
+    def protective_stop(self, why: str, at_s: float | None = None) -> None:
+        """:param at_s: the controller time of the stop (default: the last step's)."""
         if self.safety_mode == SafetyMode.PROTECTIVE_STOP:
             return
         self.say(f"Protective stop: {why}", LEVEL_ERROR, "Safety")
         self.stop_program("protective stop", self.safety_stop_decel)
         self.safety_mode = SafetyMode.PROTECTIVE_STOP
-        self.protective_stop_t = self.t
+        self.protective_stop_t = self.t if at_s is None else at_s
         self.popup_open = True
 
     def emergency_stop(self) -> None:

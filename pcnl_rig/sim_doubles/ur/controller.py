@@ -356,7 +356,7 @@ class URControllerDouble:
         with arm.lock:
             if self._pending_pstop.is_set():
                 self._pending_pstop.clear()
-                arm.protective_stop("injected")
+                arm.protective_stop("injected", at_s=t)  # this cycle's time, also after a skip of cycles
             if self._pending_estop.is_set():
                 self._pending_estop.clear()
                 arm.emergency_stop()
