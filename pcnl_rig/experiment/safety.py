@@ -13,7 +13,7 @@ import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Protocol
+from typing import Any, Protocol
 
 from pcnl_rig.config import Workspace
 from pcnl_rig.records import RobotState
@@ -68,7 +68,7 @@ class Trip:
     def overshoot_mm(self) -> float:
         return self.max_depth_after_mm - self.depth_at_trip_mm
 
-    def as_fields(self) -> dict[str, object]:
+    def as_fields(self) -> dict[str, Any]:
         return {"monitor": self.monitor, "value": self.value, "limit": self.limit, "message": self.message,
                 "t_sample_ns": self.t_sample_ns, "t_stop_ns": self.t_stop_ns,
                 "stop_latency_ms": self.stop_latency_ms, "depth_at_trip_mm": self.depth_at_trip_mm,

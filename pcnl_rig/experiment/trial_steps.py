@@ -11,7 +11,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from pcnl_rig.errors import DeviceFault, RigTimeoutError, SafetyTrip
 from pcnl_rig.experiment.after_trip import decide_retraction, needle_left, needle_out, series_goes_on
@@ -132,7 +132,7 @@ class TrialSteps:
         r = self.r
         r._check_trip()  # a trip between phases (a failed recording, too) must not start the next phase
         r._phase, r._phase_t0 = phase.name, monotonic_ns() / 1e9
-        fields: dict[str, object] = {"duration_s": phase.duration_s, "end_depth_mm": phase.end_depth_mm}
+        fields: dict[str, Any] = {"duration_s": phase.duration_s, "end_depth_mm": phase.end_depth_mm}
         if phase.target is not None:
             fields.update(target=phase.target.as_list(), speed_mm_s=phase.speed_mm_s, accel_mm_s2=phase.accel_mm_s2)
         rec.phase(phase.name, trial=trial.index, **fields)

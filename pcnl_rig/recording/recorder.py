@@ -279,22 +279,27 @@ class Recorder:
         """Record the model's live prediction (``depth_mm``, ``axial_force_n``, …)."""
         self._put((self._w_prediction, t_mono_ns, fields), "prediction")
 
-    def event(self, kind: str, name: str, *, trial: int | None = None, **fields: object) -> None:
+    def event(self, kind: str, name: str, *, trial: int | None = None, t_mono_ns: int | None = None,
+              **fields: object) -> None:
         """Record an experiment event (``kind``: phase | command | safety_trip | note) with free fields.
 
+        :param t_mono_ns: when it happened on the host's monotonic clock (default: now) — for a writer that records
+            samples stamped with their own times (a replay, an import), so that events and samples share one clock.
         :raises RecordingError: ``kind`` is not one of the event kinds.
         """
         if kind not in t.EVENT_KINDS:
             raise RecordingError(f"event kind {kind!r} is not one of {', '.join(t.EVENT_KINDS)}")
-        self._put((self._w_event, monotonic_ns(), kind, name, trial, fields, t.EVENTS), None)
+        when = monotonic_ns() if t_mono_ns is None else t_mono_ns
+        self._put((self._w_event, when, kind, name, trial, fields, t.EVENTS), None)
 
-    def phase(self, name: str, *, trial: int | None = None, **fields: object) -> None:
+    def phase(self, name: str, *, trial: int | None = None, t_mono_ns: int | None = None, **fields: object) -> None:
         """Record a phase boundary and fsync the file there (asynchronously: the caller does not wait).
 
+        :param t_mono_ns: as for :meth:`event`.
         :raises RecordingError: the writer has failed (the run should not go on unrecorded).
         """
         self.check()
-        self.event("phase", name, trial=trial, **fields)
+        self.event("phase", name, trial=trial, t_mono_ns=t_mono_ns, **fields)
         self._put((self._w_fsync, None, t.EVENTS), None)
         self._wake.set()
 

@@ -36,13 +36,20 @@ def write_demo_run(path: Path, params: ModelParams, speed_mm_s: float = 10.0, de
     start = {"run_id": f"demo-{seed}", "operator": "ci", "protocol_name": "demo", "rig": "sim",
              "speed_mm_s": speed_mm_s, "depth_mm": depth_mm}
     with Recorder(path, run_start=start) as rec:
-        rec.phase("insert", trial=1)
+        # Events on the samples' clock (the simulation's), as a rig run has them: not on the time of writing, which a
+        # busy machine stretches into the middle of the insertion.
+        rec.phase("insert", trial=1, t_mono_ns=base)
         for i in range(r.t_s.size):
             t_ns = base + int(r.t_s[i] * 1e9)
             rec.record_needle(t_ns, float(r.tip_depth_mm[0, i]), float(r.velocity_mm_s[i]), float(force[i]))
             if with_prediction:
                 rec.record_prediction(t_ns, depth_mm=float(r.tip_depth_mm[0, i]),
                                       axial_force_n=float(r.axial_force_n[0, i]))
-        rec.phase("done", trial=1)
+        # As a rig run frames them: insert until the deepest point, dwell there, retract.
+        deepest = int(np.argmax(r.tip_depth_mm[0]))
+        leaving = deepest + int(np.argmax(r.tip_depth_mm[0, deepest:] < r.tip_depth_mm[0, deepest] - 1e-6))
+        for name, i in (("dwell", deepest), ("retract", leaving)):
+            rec.phase(name, trial=1, t_mono_ns=base + int(r.t_s[i] * 1e9))
+        rec.phase("done", trial=1, t_mono_ns=base + int(r.t_s[-1] * 1e9) + 1)
         rec.stop("success", "demo trial done")
     return path

@@ -33,7 +33,9 @@ def _protocol(tmp_path: Path) -> Path:
     data["sites"] = [{"name": "BARE", "surface": [0.50, 0.0, 0.10]}, {"name": "V2", "surface": [0.40, -0.04, 0.10]}]
     data["zeroing"]["samples"] = 100  # as the shipped protocols: the noise estimate and the offset need them
     data["insertion"].update(speed_mm_s=20.0)
-    data["series"].update(speeds_mm_s=[20.0], depths_mm=[20.0, 15.0], on_trip="stop")
+    # 40 mm into where gel should be: the model then expects ~3 × the noise band (at 20 mm only ~2.1 ×, just over
+    # the check's CONFIDENCE of 2, and a busy machine's missed samples widen the band below it: no verdict).
+    data["series"].update(speeds_mm_s=[20.0], depths_mm=[40.0, 15.0], on_trip="stop")
     return write_protocol(tmp_path, data)
 
 
@@ -53,7 +55,7 @@ def test_site_without_gel_is_no_contact_and_run_exits_4(tmp_path: Path, capsys: 
     rows = read_index(series_dir / "index.csv")
     assert [(r["site"], r["status"]) for r in rows] == [("BARE", "no_contact"), ("V2", "success")]
     assert "never left the noise band" in str(rows[0]["reason"])
-    bare = load_run(series_dir / "trial_001_BARE_20mms_20mm_r1.mcap")
+    bare = load_run(series_dir / "trial_001_BARE_20mms_40mm_r1.mcap")
     assert bare.status == "no_contact" and "noise band" in str(bare.metadata["run_stop"]["reason"])
     assert load_run(series_dir / "series.mcap").status == "no_contact"
     # run --model records the model's curve on /model/prediction, as the demo does (one predictor for both).
