@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -31,6 +32,10 @@ if TYPE_CHECKING:
     from pcnl_rig.model import ModelParams, StepOutput
 
 GRAVITY_M_S2 = 9.81
+
+
+#: Control cycles kept for sensor reads at past times: ~1 s at 500 Hz, as far back as the FT300 double catches up.
+HISTORY_STATES = 512
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,6 +164,9 @@ class World:
         self._last_depth: dict[str, float] = {}
         self._pose = Pose()
         self._state = ContactState()
+        # The last second or so of (time, pose, contact), newest last: a sensor thread that runs late (a busy host)
+        # still reads each frame at the frame's own time, as the real sensor samples on its own clock.
+        self._history: deque[tuple[int, Pose, ContactState]] = deque(maxlen=HISTORY_STATES)
         # Lever arm from the sensor origin to the tip, in the sensor frame (both on the tool z axis by construction).
         self._tip_from_sensor_m = float(self.tool.tcp_offset[2] - self.tool.sensor_frame[2])
 
@@ -189,6 +197,16 @@ class World:
         with self._lock:
             self._pose = pose
             self._state = active if active is not None else ContactState(t_mono_ns, None, 0.0, velocity)
+            self._history.append((t_mono_ns, pose, self._state))
+
+    def _at(self, t_mono_ns: int) -> tuple[Pose, ContactState]:
+        """The pose and contact of the newest cycle at or before ``t_mono_ns`` (the newest if none is; call locked)."""
+        if not self._history or t_mono_ns >= self._history[-1][0]:
+            return self._pose, self._state
+        for t, pose, state in reversed(self._history):
+            if t <= t_mono_ns:
+                return pose, state
+        return self._history[0][1], self._history[0][2]
 
     def _advance(self, name: str, t_s: float, depth_m: float, velocity_m_s: float) -> StepOutput:
         """Step one volume's model to ``t_s``, sub-stepping a long control cycle with interpolated depth."""
@@ -217,8 +235,7 @@ class World:
     def wrench_at(self, t_mono_ns: int) -> Wrench:
         """The true wrench in the sensor frame (N, N·m): contact force plus the payload's weight, no bias or noise."""
         with self._lock:
-            s = self._state
-            pose = self._pose
+            pose, s = self._at(t_mono_ns)
         # Contact: axial resistance along −z, lateral forces along the sensor's x and y; they act at the tip.
         f_contact = np.array([s.lateral_force_n[0], s.lateral_force_n[1], -s.axial_force_n])
         r_tip = np.array([0.0, 0.0, self._tip_from_sensor_m])
@@ -243,4 +260,5 @@ class World:
                 stepper.reset()
             self._last_t.clear()
             self._last_depth.clear()
+            self._history.clear()
             self._state = ContactState()

@@ -41,7 +41,7 @@ def test_inserting_gives_resistance_as_negative_fz_and_free_space_gives_only_wei
     depths = np.arange(-0.005, 0.04, speed * 0.008)
     forces = drive(world, site, depths, speed)
     assert max(forces) > 0.5  # the gel resists the needle
-    w = world.wrench_at(0)
+    w = world.wrench_at(10**18)  # read after the newest cycle: the newest
     # Needle down: the payload's weight pulls along +z of the sensor (tool z points down), resistance along -z.
     assert w.fz == pytest.approx(tool.payload_kg * 9.81 - world.contact.axial_force_n, rel=1e-6)
     assert world.tool_force_n() == pytest.approx(abs(world.contact.axial_force_n), rel=1e-6)
@@ -49,7 +49,7 @@ def test_inserting_gives_resistance_as_negative_fz_and_free_space_gives_only_wei
     fresh = World(GelScene.default(), "gel10", tool)
     fresh.set_tcp(1_000_000_000, Pose(site[0], site[1], site[2] + 0.05, *DOWN), (0.0,) * 6)
     assert fresh.tool_force_n() == 0.0
-    assert fresh.wrench_at(0).fz == pytest.approx(tool.payload_kg * 9.81)
+    assert fresh.wrench_at(10**18).fz == pytest.approx(tool.payload_kg * 9.81)
 
 
 def test_each_volume_keeps_its_own_history_and_long_cycles_are_substepped() -> None:
