@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pcnl_rig.model.batch import ParamBatch
-from pcnl_rig.model.params import ModelParams
+from pcnl_rig.model.params import LayerParams, ModelParams
 
 _TINY = 1e-300
 
@@ -49,18 +49,38 @@ class AxialForces:
 
 
 # ----------------------------------------------------------------------------------------------- scalar path
+class _Layer:
+    """One layer's constants as plain floats: the 500-step-per-second loops read them every step, and a slotted
+    attribute costs a third of a pydantic field's."""
+
+    __slots__ = ("b_c", "b_n", "b_p", "b_s", "bottom", "c_n", "c_p", "d_n", "d_p", "den", "f_c", "f_p", "half",
+                 "k_c", "k_s", "k_sh", "kk", "mu_k", "mu_s", "tau", "thickness", "top", "v_s")
+
+    def __init__(self, lp: LayerParams, top: float) -> None:
+        self.top, self.thickness, self.bottom = top, lp.thickness_m, top + lp.thickness_m
+        self.k_c, self.b_c, self.k_s, self.b_s = lp.contact_stiffness, lp.contact_damping, lp.stiffness, lp.damping
+        self.den, self.kk = lp.contact_damping + lp.damping, lp.contact_stiffness + lp.stiffness
+        self.mu_s, self.mu_k, self.v_s = lp.contact_friction_static, lp.contact_friction_kinetic, \
+            lp.stribeck_velocity_m_s
+        self.f_p, self.f_c = lp.puncture_force_n, lp.cutting_force_n
+        self.d_p, self.d_n = lp.friction_static_pos_n_m, lp.friction_static_neg_n_m
+        self.c_p, self.c_n = lp.friction_coulomb_pos_n_m, lp.friction_coulomb_neg_n_m
+        self.b_p, self.b_n = lp.friction_viscous_pos_n_s_m2, lp.friction_viscous_neg_n_s_m2
+        self.half, self.k_sh, self.tau = 0.5 * lp.friction_delta_v_m_s, lp.shear_stiffness_n_m2, lp.relaxation_time_s
+
+
 class AxialScalar:
     """The axial interaction of one parameter set, in plain floats."""
 
     def __init__(self, params: ModelParams) -> None:
         layers = params.tissue.layers
-        self._p = layers
-        self._top: list[float] = []
+        self._p: list[_Layer] = []
         depth = 0.0
         for layer in layers:
-            self._top.append(depth)
+            self._p.append(_Layer(layer, depth))
             depth += layer.thickness_m
-        self._bottom = [t + layer.thickness_m for t, layer in zip(self._top, layers, strict=True)]
+        self._top = [lc.top for lc in self._p]
+        self._bottom = [lc.bottom for lc in self._p]
         self.reset()
 
     def reset(self) -> None:
@@ -88,18 +108,18 @@ class AxialScalar:
     def _advance_u(self, i: int, u0: float, xs: float, v: float, h: float, on: bool) -> float:
         lp = self._p[i]
         if on:
-            den = lp.contact_damping + lp.damping
-            kk = lp.contact_stiffness + lp.stiffness
+            den = lp.den
+            kk = lp.kk
             if den <= _TINY:
-                return lp.contact_stiffness * (xs + v * h - self._top[i]) / kk
+                return lp.k_c * (xs + v * h - lp.top) / kk
             lam = kk / den
-            g0 = (lp.contact_stiffness * (xs - self._top[i]) + lp.contact_damping * v) / den
-            b = lp.contact_stiffness * v / den / lam
+            g0 = (lp.k_c * (xs - lp.top) + lp.b_c * v) / den
+            b = lp.k_c * v / den / lam
             a = (g0 - b) / lam
             return a + b * h + math.exp(-lam * h) * (u0 - a)
-        if lp.damping <= _TINY:
+        if lp.b_s <= _TINY:
             return 0.0
-        u = u0 * math.exp(-lp.stiffness / lp.damping * h)
+        u = u0 * math.exp(-lp.k_s / lp.b_s * h)
         return u if abs(u) > 1e-15 else 0.0  # flush: denormals would slow every later step
 
     def step(self, x1: float, v1: float, h: float) -> AxialForces:
@@ -116,7 +136,7 @@ class AxialScalar:
         self.f_el = 0.0
         if k >= 0:
             lp = self._p[k]
-            top = self._top[k]
+            top = lp.top
             u0 = self.u[k]
             d0 = x0 - top - u0
             on0 = d0 > 0.0
@@ -129,19 +149,17 @@ class AxialScalar:
                 d1 = x1 - top - u1
             self.u[k] = u1
             if d1 > 0.0:
-                den = lp.contact_damping + lp.damping
-                f_el = lp.contact_stiffness * d1
-                udot = (f_el + lp.contact_damping * v1 - lp.stiffness * u1) / den if den > _TINY else \
-                    lp.contact_stiffness * v1 / (lp.contact_stiffness + lp.stiffness)
+                den = lp.den
+                f_el = lp.k_c * d1
+                udot = (f_el + lp.b_c * v1 - lp.k_s * u1) / den if den > _TINY else lp.k_c * v1 / lp.kk
                 ddot = v1 - udot
-                fd = lp.contact_damping * ddot
+                fd = lp.b_c * ddot
                 fn = max(f_el + fd, 0.0)
-                mu = lp.contact_friction_kinetic + (lp.contact_friction_static - lp.contact_friction_kinetic) * \
-                    math.exp(-((ddot / lp.stribeck_velocity_m_s) ** 2))
+                mu = lp.mu_k + (lp.mu_s - lp.mu_k) * math.exp(-((ddot / lp.v_s) ** 2))
                 fmu = fn * mu * (1.0 if ddot >= 0.0 else -1.0)
                 self.f_el = f_el
-                if f_el >= lp.puncture_force_n:
-                    frac = (lp.puncture_force_n - f_el0) / (f_el - f_el0) if f_el > f_el0 else 1.0
+                if f_el >= lp.f_p:
+                    frac = (lp.f_p - f_el0) / (f_el - f_el0) if f_el > f_el0 else 1.0
                     frac = min(max(frac, 0.0), 1.0)
                     prev = self.last.normal_n
                     self.events.append((k, frac, x0 + frac * (x1 - x0), prev + frac * (fn - prev)))
@@ -149,25 +167,25 @@ class AxialScalar:
                     self.f_el = 0.0
                     fn = fd = fmu = 0.0
         cut = fric = 0.0
-        for i, lp in enumerate(self._p):
-            if not self.punctured[i]:
-                continue
-            length = min(max(x1 - self._top[i], 0.0), lp.thickness_m)
-            half = 0.5 * lp.friction_delta_v_m_s
+        s_held = self.s
+        channel_end = self.channel_end - 1e-12
+        for i in range(len(s_held) if k < 0 else k + self.punctured[k]):  # punctured layers come first
+            lp = self._p[i]
+            length = min(max(x1 - lp.top, 0.0), lp.thickness)
+            half = lp.half
             if v1 >= half:
-                s = lp.friction_coulomb_pos_n_m + lp.friction_viscous_pos_n_s_m2 * v1
+                s = lp.c_p + lp.b_p * v1
             elif v1 <= -half:
-                s = -(lp.friction_coulomb_neg_n_m + lp.friction_viscous_neg_n_s_m2 * (-v1))
+                s = -(lp.c_n + lp.b_n * (-v1))
             else:
-                s = min(max(self.s[i] + lp.shear_stiffness_n_m2 * v1 * h, -lp.friction_static_neg_n_m),
-                        lp.friction_static_pos_n_m)
-                if lp.relaxation_time_s > 0.0:
-                    s *= math.exp(-h / lp.relaxation_time_s)
-            self.s[i] = s
+                s = min(max(s_held[i] + lp.k_sh * v1 * h, -lp.d_n), lp.d_p)
+                if lp.tau > 0.0:
+                    s *= math.exp(-h / lp.tau)
+            s_held[i] = s
             fric += s * length
-            if self._top[i] < x1 <= self._bottom[i] and x1 >= self.channel_end - 1e-12 and v1 > 0.0:
-                cut += lp.cutting_force_n * min(v1 / half, 1.0)
-        if any(self.punctured):
+            if lp.top < x1 <= lp.bottom and x1 >= channel_end and v1 > 0.0:
+                cut += lp.f_c * min(v1 / half, 1.0)
+        if self.punctured[0]:
             self.channel_end = max(self.channel_end, x1)
         self.x = x1
         axial = fn + fmu + fric + cut

@@ -18,7 +18,8 @@ Two lateral planes, y and z, each with the chain's compliance (the round needle 
 Compliance of the chain between arc positions s1, s2 from the clamped base: C(s1, s2) = (l/EI)·Σ_j (s1 − s_j)⁺(s2 −
 s_j)⁺ over the joints s_j — a closed form of J(s1)·K⁻¹·J(s2)ᵀ, cheap enough to evaluate every step as the entry
 point moves along an advancing needle.  Stepping is backward Euler in the damped displacements (unconditionally
-stable; the grid's stiff contact needs it), plain floats: this runs inside the 500-step-per-second steering loop.
+stable; the grid's stiff contact needs it), plain floats: this runs inside the steering loop (100 steps per
+simulated second) and the doubles (500).
 """
 
 from __future__ import annotations
@@ -92,9 +93,20 @@ class LateralNeedle:
     def _entry(self, entry_s: float) -> tuple[float, float, float]:
         """(C_ae, C_ee, C_te) at the entry point, recomputed only when it moves (it rests while the base does)."""
         if entry_s != self._entry_s:
+            # compliance(e, s_att), compliance(e, e), compliance(e, L) in one pass over the joints (same sums).
             self._entry_s = entry_s
-            self._entry_c = (self.compliance(entry_s, self.s_att), self.compliance(entry_s, entry_s),
-                             self.compliance(entry_s, self.length))
+            s_att, length = self.s_att, self.length
+            c_ea = c_ee = c_et = 0.0
+            for sj in self._joints:
+                if entry_s > sj:
+                    de = entry_s - sj
+                    if s_att > sj:
+                        c_ea += de * (s_att - sj)
+                    c_ee += de * de
+                    if length > sj:
+                        c_et += de * (length - sj)
+            cl = self._cl
+            self._entry_c = (cl * c_ea, cl * c_ee, cl * c_et)
         return self._entry_c
 
     def step(self, attached: bool, entry_s: float | None, h: float | None = None) -> None:
@@ -118,25 +130,29 @@ class LateralNeedle:
             f = 0.0
         c_h = self.c / h if on else 0.0
         c_aa = self.c_aa
+        free_den = 1.0 + c_aa * c_h
         inside = entry_s is not None and 0.0 < entry_s < self.s_att
         c_ae, c_ee, c_te = self._entry(entry_s) if inside and entry_s is not None else (0.0, 0.0, 0.0)
         grid = self.grid_on and inside
+        gap = self.gap
+        w_a, w_e, f_att, f_grid, touch, tip = self.w_a, self.w_e, self.f_att, self.f_grid, self.touch, self.tip
+        c_ta = self.c_ta
         for k in (0, 1):
             load = f * self.dir[k]
             # Free: c·ẇ_a = F − w_a/C_aa (backward Euler); the entry point follows statically.
-            wa = c_aa * (load + c_h * self.w_a[k]) / (1.0 + c_aa * c_h)
+            wa = c_aa * (load + c_h * w_a[k]) / free_den
             fa = wa / c_aa if c_aa > 0.0 else 0.0
             fe = 0.0
             we = c_ae * fa
-            if grid and abs(we) > self.gap:
+            if grid and (we > gap or -we > gap):
                 sign = 1.0 if we > 0.0 else -1.0
                 bg_h = self.bg / h
                 kg = self.kg + bg_h
                 # Unknown forces (f_a, f_e): f_a = F − c·ẇ_a, f_e = −k_g·(w_e − ±gap) − b_g·ẇ_e, w = C·f.
-                a11, a12 = 1.0 + c_h * c_aa, c_h * c_ae
+                a11, a12 = free_den, c_h * c_ae
                 a21, a22 = kg * c_ae, 1.0 + kg * c_ee
-                r1 = load + c_h * self.w_a[k]
-                r2 = self.kg * sign * self.gap + bg_h * self.w_e[k]
+                r1 = load + c_h * w_a[k]
+                r2 = self.kg * sign * gap + bg_h * w_e[k]
                 det = a11 * a22 - a12 * a21
                 fa_c = (r1 * a22 - a12 * r2) / det
                 fe_c = (a11 * r2 - a21 * r1) / det
@@ -144,8 +160,8 @@ class LateralNeedle:
                     fa, fe = fa_c, fe_c
                     wa = c_aa * fa + c_ae * fe
                     we = c_ae * fa + c_ee * fe
-            self.w_a[k], self.w_e[k] = wa, we
-            self.f_att[k] = fa
-            self.f_grid[k] = fe
-            self.touch[k] = fe != 0.0
-            self.tip[k] = self.c_ta * fa + c_te * fe
+            w_a[k], w_e[k] = wa, we
+            f_att[k] = fa
+            f_grid[k] = fe
+            touch[k] = fe != 0.0
+            tip[k] = c_ta * fa + c_te * fe

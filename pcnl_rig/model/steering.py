@@ -57,7 +57,7 @@ def reach_target(params: ModelParams | ParamBatch) -> dict[str, np.ndarray]:
 
 
 def _reach_one(p: ModelParams) -> dict[str, float]:
-    """One steering run in plain floats (the loop runs 500 times per simulated second)."""
+    """One steering run in plain floats (the loop runs 100 times per simulated second)."""
     c, tg = p.controller, p.target
     dt = c.dt_s
     axial = AxialScalar(p)
@@ -102,16 +102,24 @@ def _reach_one(p: ModelParams) -> dict[str, float]:
         i2 += e2 * dt
         command = (kp1 * e1 + ki1 * i1) + (kp2 * e2 + ki2 * i2)
         if force_mode:
-            in_tissue = x > 0.0 or axial.last.normal_n > 0.0
-            v = (command - resist) / b_t if in_tissue else (vmax if command > 0.0 else 0.0)
+            if x > 0.0 or axial.last.normal_n > 0.0:    # in tissue
+                v = (command - resist) / b_t
+            else:
+                v = vmax if command > 0.0 else 0.0
         else:
             v = (start + command - x) / dt
-        v = min(max(v, -vmax), vmax)
-        x1 = min(x + v * dt, max_depth)
+        if v > vmax:        # (comparisons, not min/max: this loop runs 100 times per simulated second)
+            v = vmax
+        elif v < -vmax:
+            v = -vmax
+        x1 = x + v * dt
+        if x1 > max_depth:
+            x1 = max_depth
         v = (x1 - x) / dt
-        peak_v = max(peak_v, v)
-        if x > 0.0:
-            peak_tissue_v = max(peak_tissue_v, v)
+        if v > peak_v:
+            peak_v = v
+        if x > 0.0 and v > peak_tissue_v:
+            peak_tissue_v = v
         if not (v == 0.0 and prev_v == 0.0 and axial.punctured[-1] and not relaxing):
             resist = axial.step(x1, v, dt).axial_n   # at rest in open tissue the held friction stays as it is
             axial.events.clear()
