@@ -128,10 +128,26 @@ def _deflection_rows(params: ModelParams) -> list[ReproRow]:
     return rows
 
 
+#: The thesis' deflection runs end "when the tip reaches the target": natural length cm → arrival s (at the
+#: preset's force angle, which the runs' y/z ratios point to).
+THESIS_DEFLECTION_ARRIVAL: dict[int, float] = {5: 5.5, 10: 5.75}
+
+
+def _deflection_run_arrival_rows(params: ModelParams) -> list[ReproRow]:
+    rows: list[ReproRow] = []
+    for length_cm, th_t in THESIS_DEFLECTION_ARRIVAL.items():
+        out = reach_target(_grid(_with(params, "deflection", natural_length_m=length_cm / 100.0), False))
+        t_arr = float(out["arrival_time_s"][0])
+        cond = f"natural length {length_cm} cm, force angle {params.deflection.force_angle_deg:g}°, no grid"
+        rows.append(ReproRow("reach target", "arrival time (the deflection run)", cond, "s", th_t, t_arr,
+                             f"±15 % of {th_t:g} s", bool(out["arrived"][0]) and abs(t_arr / th_t - 1.0) <= 0.15))
+    return rows
+
+
 def _reach_rows(params: ModelParams) -> list[ReproRow]:
     # The thesis' reaching run: natural length 5 cm, deflection along y only; here also with the grid.
     base = _with(params, "deflection", natural_length_m=0.05, force_angle_deg=90.0)
-    rows: list[ReproRow] = []
+    rows: list[ReproRow] = _deflection_run_arrival_rows(params)
     for on in (False, True):
         out = reach_target(_grid(base, on))
         t_arr, miss = float(out["arrival_time_s"][0]), float(out["miss_distance_mm"][0])
@@ -141,8 +157,10 @@ def _reach_rows(params: ModelParams) -> list[ReproRow]:
         cond = "natural length 5 cm, deflection along y, " + ("grid (tip sphere 0.6 mm)" if on else "no grid")
         radius = params.target.radius_m * 1e3
         rows += [
+            # ±15 % ([6.33, 8.57] s) cannot be met by any pace: the target passes near the axis only around 6 s
+            # and 9 s (tests/model/test_model_steering.py; docs/model.md "Reaching the moving target").
             ReproRow("reach target", "arrival time", cond, "s", math.nan if on else 7.45, t_arr,
-                     "±25 % of 7.45 s", arrived and abs(t_arr / 7.45 - 1.0) <= 0.25),
+                     "±25 % of 7.45 s (no target pass in 6.4–8.6 s)", arrived and abs(t_arr / 7.45 - 1.0) <= 0.25),
             ReproRow("reach target", "miss distance", cond, "mm", math.nan if on else 2.46, miss,
                      f"inside the target (< {radius:g} mm)", arrived and miss < radius),
             ReproRow("reach target", "fastest advance in tissue", cond, "mm/s", math.nan, in_tissue_v,

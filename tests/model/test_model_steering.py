@@ -60,3 +60,37 @@ def test_batch_of_sets_equals_single_runs() -> None:
             update={"natural_length_m": float(length)})}))
         for key in batch:
             assert batch[key][i] == one[key][0] or (np.isnan(batch[key][i]) and np.isnan(one[key][0]))
+
+
+def test_no_target_pass_can_meet_a_near_axis_tip_between_6_4_and_8_6_s() -> None:
+    # Why no controller or mechanics can give the thesis' 7.45 s with the modelled target motion (docs/model.md):
+    # a tip within 4 mm of the axis (the deflections at 5 cm are ≤ 2 mm) is inside the 1 cm target only while the
+    # centre passes within 14 mm of the axis, which it does near t = 6 s and 9 s, never in between.
+    from pcnl_rig.model.batch import as_batch
+    from pcnl_rig.model.target import TargetMotion
+
+    p = preset("thesis")
+    motion = TargetMotion(as_batch(p))
+    reach = p.target.radius_m + 4e-3
+
+    def off_axis(t: float) -> float:
+        y, z = motion.centre(t)
+        return float(np.hypot(y[0], z[0]))
+
+    assert min(off_axis(t) for t in np.arange(6.4, 8.6, 1e-3)) > reach
+    assert off_axis(6.0) < reach and off_axis(9.0) < reach     # the passes either side do come near
+
+
+def test_the_runs_that_never_arrive_are_a_band_of_middle_angles() -> None:
+    # docs/sensitivity.md: below ~20° the tip is slow enough for the target's pass at ~9 s, above ~50° fast enough
+    # for the pass at ~6 s; in between it crosses the target's depth range between the two passes and goes on.
+    from pcnl_rig.model import batch_from_overrides
+
+    angles = np.array([0.0, 10.0, 30.0, 40.0, 70.0, 90.0])
+    for length in (0.01, 0.08):
+        out = reach_target(batch_from_overrides(preset("thesis"), {
+            "deflection.force_angle_deg": angles, "deflection.natural_length_m": np.full(angles.size, length)}))
+        assert out["arrived"].tolist() == [True, True, False, False, True, True], length
+        late, early = out["arrival_time_s"][:2], out["arrival_time_s"][4:]
+        assert np.all(late > 8.5) and np.all(early < 6.4)
+        assert np.all(out["final_depth_mm"][2:4] == pytest.approx(80.0))   # pushed on to the safety limit
