@@ -94,6 +94,8 @@ class AxialScalar:
         self.f_el = 0.0
         self.last = AxialForces(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self.events: list[tuple[int, float, float, float]] = []  # (layer, time fraction, depth, normal force)
+        self._decay_h = math.nan        # the step the free-surface decay factors below were computed for
+        self._decay = [0.0] * n
 
     def set_position(self, x: float) -> None:
         """Place the tip without integrating (used once before the first step)."""
@@ -119,7 +121,10 @@ class AxialScalar:
             return a + b * h + math.exp(-lam * h) * (u0 - a)
         if lp.b_s <= _TINY:
             return 0.0
-        u = u0 * math.exp(-lp.k_s / lp.b_s * h)
+        if h != self._decay_h:          # a recovering surface decays by the same factor every equal step
+            self._decay_h = h
+            self._decay = [math.exp(-q.k_s / q.b_s * h) if q.b_s > _TINY else 0.0 for q in self._p]
+        u = u0 * self._decay[i]
         return u if abs(u) > 1e-15 else 0.0  # flush: denormals would slow every later step
 
     def step(self, x1: float, v1: float, h: float) -> AxialForces:
