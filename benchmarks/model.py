@@ -57,6 +57,8 @@ def _tissue_batch(n: int, seed: int = 1) -> Any:
 
 
 def bench_steering(repeat: int) -> None:
+    # A run costs a few ms, so take the best of many: on the shared machine single runs swing by 3× with the load.
+    repeat = max(repeat, 20)
     base = preset("thesis")
     # A target out of reach, so the run lasts the full 10 s; with the template grid on (tube 1.1 mm, tip 0.6 mm).
     for grid in (True, False):
