@@ -50,7 +50,7 @@ class AxialForces:
 
 # ----------------------------------------------------------------------------------------------- scalar path
 class _Layer:
-    """One layer's constants as plain floats: the 500-step-per-second loops read them every step, and a slotted
+    """One layer's constants as plain floats: the per-step loops (doubles at 500 Hz, steering) read them, and a slotted
     attribute costs a third of a pydantic field's."""
 
     __slots__ = ("b_c", "b_n", "b_p", "b_s", "bottom", "c_n", "c_p", "d_n", "d_p", "den", "f_c", "f_p", "half",

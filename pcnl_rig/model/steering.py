@@ -108,7 +108,7 @@ def _reach_one(p: ModelParams) -> dict[str, float]:
                 v = vmax if command > 0.0 else 0.0
         else:
             v = (start + command - x) / dt
-        if v > vmax:        # (comparisons, not min/max: this loop runs 100 times per simulated second)
+        if v > vmax:        # comparisons, not min/max calls: this loop is the steering benchmark's hot path
             v = vmax
         elif v < -vmax:
             v = -vmax

@@ -168,3 +168,13 @@ def test_reach_target_with_the_grid_differs_where_it_touches() -> None:
     for key in ("arrival_time_s", "miss_distance_mm", "final_depth_mm"):
         assert float(wide[key][0]) == float(free[key][0])
     assert float(held["miss_y_mm"][0]) != pytest.approx(float(free["miss_y_mm"][0]), abs=0.05)
+
+
+def test_entry_point_compliances_equal_the_closed_form() -> None:
+    # LateralNeedle._entry sums the three entry-point compliances in one pass over the joints (the steering hot path);
+    # they must equal compliance() term by term, on either side of every joint and at the ends.
+    lat = LateralNeedle(preset("thesis"), 0.01)
+    for entry in (1e-4, 0.02, 0.04, 0.0600001, 0.1, 0.139, 0.1899, 0.19):
+        lat._entry_s = math.nan
+        assert lat._entry(entry) == (lat.compliance(entry, lat.s_att), lat.compliance(entry, entry),
+                                     lat.compliance(entry, lat.length))
