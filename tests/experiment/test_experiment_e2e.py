@@ -104,6 +104,11 @@ def test_full_series_succeeds_and_every_file_loads(tmp_path: Path, make_protocol
         advancing = needle["velocity_mm_s"] > 1.0
         in_gel.append(needle[advancing & (needle["depth_mm"] > 3.0)]["axial_force_n"])
         in_air.append(needle[needle["depth_mm"] < -2.0]["axial_force_n"])
+        # The waits last at least what the protocol says, in seconds (a busy machine only lengthens them).
+        phases = run["/experiment/events"].query("kind == 'phase'")
+        starts = dict(zip(phases["name"], phases.index, strict=True))
+        assert starts["retract"] - starts["dwell"] >= protocol.insertion.dwell_s
+        assert starts["zero"] - starts["settle"] >= protocol.approach.settle_s
     # Resistance to insertion reads as a positive axial force (the sign convention end to end).  Pooled over the
     # trials: the sensor's noise (σ ≈ 0.5 N per sample) would make one short trial's mean a coin toss.
     gel, air = pd.concat(in_gel), pd.concat(in_air)

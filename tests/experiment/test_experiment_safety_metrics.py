@@ -181,3 +181,24 @@ def test_metrics_puncture_peak_steady() -> None:
 def test_metrics_of_no_samples_are_nan() -> None:
     m = insertion_metrics(np.array([]), np.array([]), 50.0)
     assert math.isnan(m.peak_force_n) and m.samples == 0
+
+
+#: A box whose three ranges do not overlap, so a coordinate checked against another axis's range is always noticed.
+BOX = Workspace(x=(0.30, 0.50), y=(-0.10, 0.10), z=(0.60, 0.90))
+
+
+@pytest.mark.parametrize(("pose", "inside"), [
+    ((0.40, 0.00, 0.75), True),
+    ((0.29, 0.00, 0.75), False), ((0.51, 0.00, 0.75), False),
+    ((0.40, -0.11, 0.75), False), ((0.40, 0.11, 0.75), False),
+    ((0.40, 0.00, 0.59), False), ((0.40, 0.00, 0.91), False),
+])
+def test_the_workspace_is_checked_axis_by_axis(pose: tuple[float, float, float], inside: bool) -> None:
+    arm, trips = _Arm(), []
+    limits = dataclasses.replace(LIMITS, workspace=BOX)
+    with SafetyMonitor(limits, arm.stop, lambda s: -10.0, on_trip=trips.append) as m:  # depth: in the air
+        m.arm()
+        x, y, z = pose
+        m.on_robot_state(RobotState(monotonic_ns(), 0.0, Pose(x, y, z, math.pi, 0.0, 0.0), runtime_state=2))
+        assert [t.monitor for t in trips] == ([] if inside else ["workspace"])
+        assert arm.stops == (0 if inside else 1)
