@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pcnl_rig.analysis.detection import left_noise_band, noise_band
+from pcnl_rig.analysis.detection import first_above, left_noise_band, noise_band
 
 
 def _ft300_like(contact_n: float, seed: int) -> np.ndarray:
@@ -53,3 +53,18 @@ def test_segment_honours_a_given_contact_threshold() -> None:
     high = segment(tr, SegmentOptions(contact_threshold_n=1.2))
     assert low.contact_index <= auto.contact_index <= high.contact_index
     assert high.contact_index > low.contact_index
+
+
+def test_contact_is_a_rise_above_the_resting_level_not_above_zero() -> None:
+    """A sensor that was not zeroed rests at an offset: only a rise from that level is contact, and the contact
+    found is the same whatever the offset."""
+    for seed in range(5):
+        for offset in (-4.0, 4.0):
+            assert not left_noise_band(_ft300_like(0.0, seed) + offset, 100.0, quiet_samples=200, speed_mm_s=5.8)
+            assert left_noise_band(_ft300_like(1.5, seed) + offset, 100.0, quiet_samples=200, speed_mm_s=5.8)
+    f = _ft300_like(1.5, 0)
+    found = []
+    for offset in (-4.0, 0.0, 4.0):
+        band = noise_band(f + offset, 100.0, slice(0, 200), speed_mm_s=5.8)
+        found.append(first_above(f + offset, band, band.contact_threshold(None), start=200))
+    assert found[1] is not None and found[0] == found[1] == found[2]

@@ -12,7 +12,7 @@ import pytest
 from pcnl_rig.recording import Recorder, RecordingError, load_run
 from pcnl_rig.recording import topics as t
 from pcnl_rig.recording.scan import scan
-from pcnl_rig.records import RobotState, Wrench, WrenchSample
+from pcnl_rig.records import Pose, RobotState, Wrench, WrenchSample
 
 
 class BlockingView:
@@ -241,3 +241,33 @@ def test_a_process_that_forgets_to_close_still_finishes_the_file(tmp_path: Path)
     assert not run.crashed and run.status == "fail"
     assert run.metadata[t.RUN_STOP]["reason"] == "process exited without closing the recorder"
     assert len(run[t.FT300_WRENCH_RAW]) == 100
+
+
+def test_every_message_a_full_queue_drops_is_counted_on_its_own_topic(tmp_path: Path) -> None:
+    """One sample may be several messages (a robot state is /ur/state and /ur/tcp_pose; a wrench is raw and zeroed):
+    per topic, the messages in the file plus those counted as dropped are exactly those offered."""
+    view = BlockingView()
+    path = tmp_path / "drops_per_topic.mcap"
+    with Recorder(path, run_start={"run_id": "drops"}, queue_size=10, view=view) as rec:
+        rec.record_wrench(sample(0), Wrench())
+        assert view.entered.wait(30)  # the writer is stuck: from here the queue holds 10 items, the rest drop
+        for i in range(12):
+            rec.record_robot_state(RobotState(1_000_000_000 + i * 8_000_000, i * 0.008, Pose(0.4, 0.0, 0.3)))
+        for i in range(1, 5):
+            rec.record_wrench(sample(i), Wrench())
+        for i in range(3):
+            rec.record_needle(1_000_000_000 + i * 10_000_000, float(i), 1.0, 0.5)
+        for i in range(2):
+            rec.record_prediction(1_000_000_000 + i * 10_000_000, depth_mm=float(i), axial_force_n=0.1)
+        view.release.set()
+        rec.stop("success", "done")
+    offered = {t.UR_STATE: 12, t.UR_TCP_POSE: 12, t.FT300_WRENCH_RAW: 5, t.FT300_WRENCH: 5, t.NEEDLE: 3,
+               t.MODEL_PREDICTION: 2}
+    run = load_run(path)
+    stop = run.metadata[t.RUN_STOP]
+    assert stop["dropped"].get(t.UR_STATE, 0) > 0 and stop["dropped"].get(t.NEEDLE, 0) > 0  # both kinds dropped
+    for topic, n in offered.items():
+        in_file = len(run[topic])
+        assert stop["message_counts"].get(topic, 0) == in_file, topic
+        assert in_file + stop["dropped"].get(topic, 0) == n, (topic, in_file, stop["dropped"])
+    assert stop["dropped_total"] == sum(stop["dropped"].values())
