@@ -202,3 +202,18 @@ def test_the_workspace_is_checked_axis_by_axis(pose: tuple[float, float, float],
         m.on_robot_state(RobotState(monotonic_ns(), 0.0, Pose(x, y, z, math.pi, 0.0, 0.0), runtime_state=2))
         assert [t.monitor for t in trips] == ([] if inside else ["workspace"])
         assert arm.stops == (0 if inside else 1)
+
+
+@pytest.mark.parametrize(("watch_force", "monitor"), [(True, "stale_force"), (False, "stale_robot")])
+def test_a_blind_arming_ignores_the_silent_force_stream(watch_force: bool, monitor: str) -> None:
+    """A retraction after the sensor fell silent is armed with ``watch_force=False``: only the robot stream's
+    staleness can then trip it.  Both streams fall silent here, the force's limit being the shorter; the trip that
+    comes tells which streams were watched (no timing assumption: whichever the watchdog sees first, a watched force
+    stream is past its limit first)."""
+    arm, trips = _Arm(), []
+    limits = dataclasses.replace(LIMITS, force_stale_s=0.02, robot_stale_s=0.3)
+    with _monitor(arm, trips, limits) as m:
+        m.arm(watch_force=watch_force)
+        assert m.tripped.wait(30.0)
+        assert [t.monitor for t in trips] == [monitor]
+        assert arm.stops == 1
