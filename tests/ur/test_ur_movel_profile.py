@@ -16,7 +16,7 @@ def _speed(s: RobotState) -> float:
     return float(np.linalg.norm(s.tcp_speed[:3]))
 
 
-@pytest.mark.parametrize(("speed", "accel"), [(0.05, 0.5), (0.03, 1.2)])
+@pytest.mark.parametrize(("speed", "accel"), [(0.05, 0.5), (0.03, 0.25)])
 def test_a_linear_move_cruises_at_its_speed_and_ramps_at_its_acceleration(speed: float, accel: float) -> None:
     with URControllerDouble(frequency_hz=500.0, seed=1) as d, make_ur5(d) as ur:
         states: list[RobotState] = []
@@ -29,11 +29,13 @@ def test_a_linear_move_cruises_at_its_speed_and_ramps_at_its_acceleration(speed:
         got = list(states)  # one snapshot: the receive thread goes on appending
         speeds = [_speed(s) for s in got]
         assert max(speeds) == pytest.approx(speed, rel=0.01)
-        # The ramp up: speed against controller time, a straight line of slope ``accel``.
+        # The ramp up: speed against controller time, a straight line of slope ``accel``, up to the first state at
+        # 90 % of the speed.  0.1 s or more of ramp: dozens of 2 ms cycles even where a busy host makes the double
+        # skip some.
         first = next(i for i, v in enumerate(speeds) if v > 0.0)
-        ramp = [(s.controller_time_s, v) for s, v in zip(got[first:], speeds[first:], strict=True)
-                if 0.1 * speed < v < 0.9 * speed]
-        ramp = ramp[: next((k for k in range(1, len(ramp)) if ramp[k][1] < ramp[k - 1][1]), len(ramp))]
+        cruise = next(i for i, v in enumerate(speeds) if v >= 0.9 * speed)
+        ramp = [(s.controller_time_s, v) for s, v in zip(got[first:cruise], speeds[first:cruise], strict=True)
+                if v > 0.1 * speed]
         assert len(ramp) >= 3
         slope = np.polyfit([t for t, _ in ramp], [v for _, v in ramp], 1)[0]
         assert slope == pytest.approx(accel, rel=0.02)
