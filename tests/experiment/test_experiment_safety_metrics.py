@@ -211,9 +211,12 @@ def test_a_blind_arming_ignores_the_silent_force_stream(watch_force: bool, monit
     comes tells which streams were watched (no timing assumption: whichever the watchdog sees first, a watched force
     stream is past its limit first)."""
     arm, trips = _Arm(), []
-    limits = dataclasses.replace(LIMITS, force_stale_s=0.02, robot_stale_s=0.3)
+    limits = dataclasses.replace(LIMITS, force_stale_s=0.02, robot_stale_s=1.0)
     with _monitor(arm, trips, limits) as m:
         m.arm(watch_force=watch_force)
         assert m.tripped.wait(30.0)
         assert [t.monitor for t in trips] == [monitor]
         assert arm.stops == 1
+        # Each stream is judged by its own limit: the trip came once its age had passed that stream's limit.
+        stream_limit = limits.force_stale_s if monitor == "stale_force" else limits.robot_stale_s
+        assert trips[0].limit == stream_limit and trips[0].value > stream_limit
