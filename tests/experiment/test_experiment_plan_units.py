@@ -8,7 +8,7 @@ import pytest
 from experiment_helpers import fast_protocol_dict
 
 from pcnl_rig.config import RigConfig
-from pcnl_rig.experiment.plan import FT300_RATE_HZ, Plan, build_plan, move_duration_s, tip_depth_mm
+from pcnl_rig.experiment.plan import Plan, build_plan, move_duration_s, tip_depth_mm
 from pcnl_rig.experiment.protocol import Protocol, protocol_from_dict
 
 
@@ -29,8 +29,7 @@ def test_waits_last_what_the_protocol_says_in_seconds() -> None:
     trial = plan.trials[0]
     assert trial.phase("settle").duration_s == pytest.approx(0.25)
     assert trial.phase("dwell").duration_s == pytest.approx(1.5)
-    assert trial.phase("zero").duration_s == pytest.approx(40 / FT300_RATE_HZ)  # 40 samples at 100 Hz: 0.4 s
-    assert FT300_RATE_HZ == 100.0
+    assert trial.phase("zero").duration_s == pytest.approx(0.4)  # 40 samples of the FT300's 100 Hz stream
     for name in ("settle", "zero", "dwell"):
         assert trial.phase(name).target is None  # waits do not move
 
