@@ -11,6 +11,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from ur_helpers import make_ur5
 
 from pcnl_rig.drivers.ur.ur5 import UR5
 from pcnl_rig.sim_doubles.ur import URControllerDouble
@@ -19,9 +20,7 @@ from pcnl_rig.sim_doubles.ur import URControllerDouble
 @pytest.fixture(params=["double", pytest.param("hardware", marks=pytest.mark.hardware)])
 def arm(request: pytest.FixtureRequest) -> Iterator[UR5]:
     if request.param == "double":
-        with URControllerDouble(frequency_hz=500.0) as d, UR5(
-                d.host, rtde_port=d.rtde_port, dashboard_port=d.dashboard_port, secondary_port=d.secondary_port,
-                frequency_hz=500.0) as ur:
+        with URControllerDouble(frequency_hz=500.0) as d, make_ur5(d) as ur:
             yield ur
         return
     host = os.environ.get("PCNL_UR_HOST")

@@ -9,6 +9,7 @@ import threading
 import time
 
 import pytest
+from waits import wait_until
 
 from pcnl_rig.drivers.ur import rtde_codec as c
 from pcnl_rig.drivers.ur.rtde_client import RTDEClient, RTDEPackage
@@ -144,15 +145,13 @@ def test_reconnect_after_drop_delivers_fresh_data(double: URControllerDouble) ->
                     inputs=("input_int_register_24",)) as client:
         before = client.wait_for_package(0, 5)
         double.drop_connections()
-        t_drop = monotonic_ns()
-        after = client.wait_for_package(t_drop, 10)
-        assert client.reconnects >= 1
+        # A package read from the old link just after the drop is no proof: wait for the reconnect, then for data.
+        wait_until(lambda: client.reconnects >= 1, what="the client to reconnect")
+        after = client.wait_for_package(monotonic_ns(), 10)
         assert after.controller_time_s > before.controller_time_s
         # The input recipe was set up again too: inputs work after the reconnect.
         client.send_inputs([5])
-        client.wait_for_package(monotonic_ns(), 5)
-        client.wait_for_package(monotonic_ns(), 5)
-        assert double.arm.input_ints[24] == 5
+        wait_until(lambda: double.arm.input_ints[24] == 5, what="the controller to apply the input")
 
 
 def test_controller_text_messages_become_log_records(double: URControllerDouble,
