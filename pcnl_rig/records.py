@@ -147,9 +147,10 @@ def matrix_to_rotvec(r: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, slots=True)
 class RobotState:
-    """One state package from the arm, stamped at receipt.
+    """One state package from the arm, stamped on the host clock at the controller's sampling time.
 
-    :param t_mono_ns: host monotonic ns at receipt.
+    :param t_mono_ns: host monotonic ns when the controller sampled it (its timestamp mapped to the host clock, never
+        after receipt).
     :param controller_time_s: the controller's own ``timestamp`` (uptime, s), kept beside host time.
     """
 

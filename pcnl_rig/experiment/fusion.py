@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import deque
 
 import numpy as np
 
@@ -21,6 +22,8 @@ from pcnl_rig.records import RobotState, Wrench, WrenchSample
 #: of a CB3 (8 ms), so that the carried depth is off by at most speed × 20 ms (0.4 mm at 20 mm/s) when the arm
 #: changes speed in between, while ordinary jitter between the two streams leaves no stairs.
 MAX_DEPTH_EXTRAPOLATION_S = 0.02
+#: Robot states kept to place a late force sample: ~0.5 s at 500 Hz (a force burst after a stall reaches that far).
+DEPTH_HISTORY = 256
 
 
 class StreamFusion:
@@ -40,6 +43,10 @@ class StreamFusion:
         self.velocity_mm_s = 0.0
         self.force_n = 0.0
         self.state: RobotState | None = None
+        # The last ~0.5 s of (time, depth), oldest first: a force sample older than the newest state (the two streams
+        # arrive in bursts on a busy host) takes the depth of its own time, not the newest.
+        self._depths: deque[tuple[int, float, float]] = deque(maxlen=DEPTH_HISTORY)  # (t, depth, velocity)
+        self._depths_lock = threading.Lock()
         self.force_count = 0
         self._zero_buffer: list[Wrench] | None = None
         self._zero_target = 0
@@ -52,6 +59,8 @@ class StreamFusion:
         self.state = state
         self.depth_mm = self.monitor.last_depth_mm
         self.velocity_mm_s = -1000.0 * float(state.tcp_speed[2])  # along the insertion axis (−z)
+        with self._depths_lock:
+            self._depths.append((state.t_mono_ns, self.depth_mm, self.velocity_mm_s))
         rec = self.recorder
         if rec is not None:
             rec.record_robot_state(state)
@@ -77,7 +86,8 @@ class StreamFusion:
             rec.record_needle(sample.t_mono_ns, depth, self.velocity_mm_s, axial)
 
     def depth_at(self, t_mono_ns: int) -> float:
-        """Tip depth at a force sample's receipt time: the newest robot state's depth, carried at its speed.
+        """Tip depth at a force sample's time: between two robot states, interpolated; after the newest, its depth
+        carried at its speed.
 
         Holding the last state's depth would put stairs into the depth–time record whenever one stream runs ahead of
         the other (a burst after a delay), and a model driven along that record would see the needle stop and jump.
@@ -85,8 +95,21 @@ class StreamFusion:
         state = self.state
         if state is None or math.isnan(self.depth_mm):
             return self.depth_mm
-        dt_s = min(max((t_mono_ns - state.t_mono_ns) / 1e9, -MAX_DEPTH_EXTRAPOLATION_S), MAX_DEPTH_EXTRAPOLATION_S)
-        return self.depth_mm + self.velocity_mm_s * dt_s
+        t_ref, depth_ref, v_ref = state.t_mono_ns, self.depth_mm, self.velocity_mm_s
+        if t_mono_ns < t_ref:
+            with self._depths_lock:
+                history = list(self._depths)
+            newer: tuple[int, float, float] | None = None
+            for t, depth, v in reversed(history):
+                if t <= t_mono_ns:
+                    if newer is None or newer[0] == t:
+                        return depth
+                    return depth + (t_mono_ns - t) / (newer[0] - t) * (newer[1] - depth)
+                newer = (t, depth, v)
+            if newer is not None:  # older than every state kept: carried back from the oldest
+                t_ref, depth_ref, v_ref = newer
+        dt_s = min(max((t_mono_ns - t_ref) / 1e9, -MAX_DEPTH_EXTRAPOLATION_S), MAX_DEPTH_EXTRAPOLATION_S)
+        return depth_ref + v_ref * dt_s
 
     # ------------------------------------------------------------ collections
     def collect_raw(self, n: int) -> None:

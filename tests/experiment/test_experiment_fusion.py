@@ -72,3 +72,16 @@ def test_the_needle_topic_carries_each_force_sample_with_its_time_and_depth(tmp_
     assert needle["depth_mm"].tolist() == pytest.approx([10.0 + 0.2 * k + 0.08 for k in range(5)])
     assert needle["axial_force_n"].tolist() == pytest.approx([1.0 + k for k in range(5)])
     assert needle["velocity_mm_s"].tolist() == pytest.approx([SPEED_MM_S] * 5)
+
+
+def test_a_late_force_sample_takes_the_depth_between_the_states_around_it() -> None:
+    # A busy host reads both streams in bursts: the states of the last 30 ms are in before a force sample of 15 ms
+    # ago is handled. It takes the depth of its own time, between the states around it — not the newest's.
+    f = _fusion()
+    for k in range(4):  # states every 10 ms, 0.2 mm apart
+        f.on_state(_state(T0 + k * 10_000_000, 10.0 + 0.2 * k))
+    f.collect_insertion()
+    f.on_wrench(_force(T0 + 15_000_000, 1.0))  # between the states at 10 and 20 ms
+    f.on_wrench(_force(T0 + 20_000_000, 2.0))  # at a state's time
+    pairs = f.take_insertion()
+    assert pairs[:, 0].tolist() == pytest.approx([10.3, 10.4])

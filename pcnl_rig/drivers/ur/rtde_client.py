@@ -32,7 +32,8 @@ _LEVELS = {c.LEVEL_EXCEPTION: logging.ERROR, c.LEVEL_ERROR: logging.ERROR, c.LEV
 
 
 class RTDEPackage:
-    """One output package: host monotonic ns at receipt, the controller's timestamp (s), and the values.
+    """One output package: when the controller sampled it (host monotonic ns, from the controller's timestamp through
+    the client's clock fit; never after its receipt), the controller's timestamp (s), and the values.
 
     ``row`` holds the values in recipe order (fast: ``row[client.index[name]]``); ``values`` maps names to them
     (built on each access: the receive path never pays for it).
@@ -468,7 +469,10 @@ class RTDEClient(TcpClient):
             row = recipe.unpack(payload, 0 if self.protocol_version == 1 else 1)
             ts: float = row[self._ts_index]  # type: ignore[assignment]
             self._feed_clock(ts, t_rx)
-            pkg = RTDEPackage(t_rx, ts, recipe.names, row)
+            # Stamped when the controller sampled it, on the host's clock (never after its receipt): a busy host reads
+            # packages in bursts, and receipt times would put a burst's states at one instant, so that pairing them
+            # with the force samples by time would give a force the depth of tens of ms later.
+            pkg = RTDEPackage(min(t_rx, self.clock.to_host_ns(ts)), ts, recipe.names, row)
             self._last_rx_ns = t_rx
             self.packages += 1
             if self._stale:
