@@ -22,8 +22,9 @@ def test_the_protective_stop_sees_the_whole_contact_force_the_sensor_senses() ->
     speed, dt = 0.02, 0.004
     lateral_seen = 0.0
     for k, d in enumerate(np.arange(-0.003, 0.05, speed * dt)):
-        world.set_tcp(int((1.0 + k * dt) * 1e9), Pose(x, y, z - d, *DOWN), (0.0, 0.0, -speed, 0.0, 0.0, 0.0))
-        w = world.wrench_at(0)
+        t_ns = int((1.0 + k * dt) * 1e9)
+        world.set_tcp(t_ns, Pose(x, y, z - d, *DOWN), (0.0, 0.0, -speed, 0.0, 0.0, 0.0))
+        w = world.wrench_at(t_ns)
         sensed = math.hypot(w.fx, w.fy, w.fz)
         assert world.tool_force_n() == pytest.approx(sensed, rel=1e-9, abs=1e-12)
         lateral_seen = max(lateral_seen, math.hypot(w.fx, w.fy))

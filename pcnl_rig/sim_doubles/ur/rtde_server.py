@@ -87,6 +87,8 @@ class RTDEServer(ClientServer):
         self.version = version
         self.fieldbus_registers = fieldbus_registers
         self.protocols = protocols
+        #: Cycles whose packages were held back by the late-package fault (sent later with a newer one).
+        self.held_cycles = 0
         self.sessions: list[Session] = []
         self._lock = threading.Lock()
         self._owners: dict[str, Session] = {}
@@ -241,6 +243,7 @@ class RTDEServer(ClientServer):
             if s.hold_cycles > 0:
                 s.held.append(bytes(out))
                 s.hold_cycles -= 1
+                self.held_cycles += 1
                 continue
             if s.held:
                 out = bytearray(b"".join(s.held)) + out
