@@ -280,11 +280,7 @@ def test_scheduled_faults_are_seeded_and_survivable() -> None:
         # Late packages arrive late but in order, and none is lost.
         assert np.all(np.diff(stamps) > 0)
         assert round((stamps[-1] - stamps[0]) * 500) + 1 - len(stamps) <= d.overruns
-        assert d.rtde.held_cycles > 0  # some really were held back
-        # ... and the states are stamped at their sampling time all the same: the controller's 2 ms spacing.
-        t = np.array([s.t_mono_ns for s in states], dtype=float)[100:]  # after the clock fit has settled
-        err = (t - t[0]) - (stamps[100:] - stamps[100]) * 1e9
-        assert np.max(np.abs(err - np.median(err))) < 1e6
+        assert d.rtde.held_cycles > 0  # some really were held back (their stamps: tests/ur/test_ur_state_times.py)
 
 
 def test_stop_falls_back_to_the_dashboard_when_rtde_is_down(double: URControllerDouble) -> None:

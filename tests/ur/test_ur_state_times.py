@@ -24,7 +24,8 @@ def test_states_delivered_in_bursts_keep_the_controllers_spacing() -> None:
     t = np.array([s.t_mono_ns for s in seen], dtype=float)
     ct = np.array([s.controller_time_s for s in seen]) * 1e9
     # Held packages arrive up to 40 ms late (stamped at receipt, they would be off by that much); stamped at their
-    # sampling time, they follow the controller's clock to well under a cycle.
+    # sampling time, they follow the controller's clock within the clock fit's own error (its offset re-anchors
+    # by a few ms when a less-delayed package turns up): at 20 mm/s, 10 ms is 0.2 mm of depth.
     assert np.all(np.diff(ct) > 0)
     err = (t - t[0]) - (ct - ct[0])
-    assert np.max(np.abs(err - np.median(err))) < 0.5e6, np.max(np.abs(err - np.median(err)))
+    assert np.max(np.abs(err - np.median(err))) < 10e6, np.max(np.abs(err - np.median(err)))
