@@ -43,9 +43,9 @@ class StreamFusion:
         self.velocity_mm_s = 0.0
         self.force_n = 0.0
         self.state: RobotState | None = None
-        # The last ~0.5 s of (time, depth), oldest first: a force sample older than the newest state (the two streams
-        # arrive in bursts on a busy host) takes the depth of its own time, not the newest.
-        self._depths: deque[tuple[int, float, float]] = deque(maxlen=DEPTH_HISTORY)  # (t, depth, velocity)
+        # The last ~0.5 s of (time, depth, velocity), oldest first: a force sample older than the newest state (the
+        # two streams arrive in bursts on a busy host) takes the depth of its own time, not the newest.
+        self._depths: deque[tuple[int, float, float]] = deque(maxlen=DEPTH_HISTORY)
         self._depths_lock = threading.Lock()
         self.force_count = 0
         self._zero_buffer: list[Wrench] | None = None

@@ -200,7 +200,8 @@ class World:
             self._history.append((t_mono_ns, pose, self._state))
 
     def _at(self, t_mono_ns: int) -> tuple[Pose, ContactState]:
-        """The pose and contact of the newest cycle at or before ``t_mono_ns`` (the newest if none is; call locked)."""
+        """The pose and contact of the newest cycle at or before ``t_mono_ns``: the current ones for a read at or after
+        the newest cycle, the oldest kept for a read before them all (call with the lock held)."""
         if not self._history or t_mono_ns >= self._history[-1][0]:
             return self._pose, self._state
         for t, pose, state in reversed(self._history):
