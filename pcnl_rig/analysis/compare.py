@@ -98,6 +98,13 @@ class TrialComparison:
         """One flat row (JSON-ready: NaN becomes None) for tables, CSV and ``--json``."""
         row: dict[str, Any] = {"trial": self.name, "predictor": self.predictor, "speed_mm_s": self.speed_mm_s,
                                "max_depth_mm": self.max_depth_mm, "contact_depth_mm": self.seg.contact_depth_mm}
+        # How far the measured figures can be trusted: the sensor's noise before motion, the smoothing the figures
+        # were taken through (samples), its σ, and how many samples the first-contact window held (at 160 mm/s
+        # and 100 Hz about three, so that figure carries nearly the raw noise).
+        row.update(noise_n=self.seg.noise_n, smooth_n=self.seg.smooth_n,
+                   smoothed_noise_n=self.seg.noise_n / math.sqrt(max(1, self.seg.smooth_n)),
+                   first_contact_samples=int(first_contact_window(self.trace, self.seg,
+                                                                  self.seg.contact_depth_mm).sum()))
         for prefix, figs in (("measured", self.measured_figures), ("predicted", self.predicted_figures)):
             for k, v in figs.__dict__.items():
                 row[f"{prefix}_{k}"] = v
@@ -157,15 +164,37 @@ def force_figures(trace: NeedleTrace, seg: Segmentation, force: np.ndarray, punc
         feature = "puncture" if near else "advance"
     slope, slope_se = _slope(trace.depth_mm[seg.mask(Phase.ADVANCE)], force[seg.mask(Phase.ADVANCE)])
     retr = seg.mask(Phase.RETRACTION) & np.isfinite(force)
-    below = trace.depth_mm - contact_depth_mm
-    first_contact = ins & (below >= 0.0) & (below <= FIRST_CONTACT_WINDOW_MM)
     return ForceFigures(
         peak_force_n=peak, peak_depth_mm=peak_depth,
         first_puncture_force_n=first.force_n if first else nan,
         first_puncture_depth_mm=(first.depth_mm - contact_depth_mm) if first else nan,
         n_punctures=len(punctures), steady_slope_n_per_mm=slope, steady_slope_stderr=slope_se,
         retraction_peak_n=float(force[retr].min()) if retr.any() else nan, peak_feature=feature,
-        first_contact_force_n=float(force[first_contact].max()) if first_contact.any() else nan)
+        first_contact_force_n=first_contact_force(trace, seg, force, contact_depth_mm))
+
+
+def first_contact_window(trace: NeedleTrace, seg: Segmentation, contact_depth_mm: float) -> np.ndarray:
+    """The insertion samples within :data:`FIRST_CONTACT_WINDOW_MM` below the contact."""
+    below = trace.depth_mm - contact_depth_mm
+    return seg.insertion_mask & (below >= 0.0) & (below <= FIRST_CONTACT_WINDOW_MM)
+
+
+def first_contact_force(trace: NeedleTrace, seg: Segmentation, force: np.ndarray, contact_depth_mm: float) -> float:
+    """The largest finite ``force`` in the first-contact window (NaN when the window holds none)."""
+    window = first_contact_window(trace, seg, contact_depth_mm) & np.isfinite(force)
+    return float(force[window].max()) if window.any() else float("nan")
+
+
+def _smoothed_where_finite(x: np.ndarray, n: int) -> np.ndarray:
+    """:func:`moving_average` over the finite samples only; NaN stays NaN (a prediction outside its range)."""
+    ok = np.isfinite(x)
+    if n <= 1:
+        return np.where(ok, x, np.nan)
+    kernel = np.ones(n)
+    num = np.convolve(np.where(ok, x, 0.0), kernel, mode="same")
+    den = np.convolve(ok.astype(float), kernel, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(ok, num / den, np.nan)
 
 
 def _ffill(x: np.ndarray) -> np.ndarray:
@@ -202,6 +231,12 @@ def compare_trace(trace: NeedleTrace, predictor: Predictor, options: SegmentOpti
     measured = force_figures(trace, seg, moving_average(trace.force_n, seg.smooth_n), seg.punctures,
                              seg.contact_depth_mm)
     predicted = force_figures(trace, seg, pred, pred_punct, seg.contact_depth_mm)
+    # The first-contact figures compare like with like: the prediction seen through the measurement's smoothing.
+    # A centred mean over the sharp drop of the first puncture lowers that peak (by up to half the drop), and the
+    # measured figure is always taken on the smoothed force: against the raw prediction it read 0.5–0.7 N low at
+    # the thesis' slow speeds (gel10: 0.8–1.1 N measured against 1.5 N) while the curves agreed.
+    predicted = replace(predicted, first_contact_force_n=first_contact_force(
+        trace, seg, _smoothed_where_finite(pred, seg.smooth_n), seg.contact_depth_mm))
     scored = seg.insertion_mask | seg.mask(Phase.RETRACTION)
     both = scored & np.isfinite(pred)
     corr = float(np.corrcoef(trace.force_n[both], pred[both])[0, 1]) if both.sum() > 2 and \

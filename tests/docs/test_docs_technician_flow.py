@@ -11,8 +11,12 @@ figures (``--json``, the same comparison as its report):
 - each insertion speed is the protocol's within 1 % (not the approach's);
 - each first-contact force (the largest force within 5 mm below the contact; the drop of the gel's first
   puncture after it is often inside the FT300's noise at 100 Hz, so it need not be detected) lies in the model's
-  band: the model's own figure ± (0.5 N + 20 %).  The simulated gel *is* the model, so what separates the two is
-  the sensor's noise (σ ≈ 0.5 N per sample, less after smoothing) and the 100 Hz sampling of a short peak;
+  band: the model's own figure (seen through the same smoothing) ± (0.2 N + 10 % + 4.5 σ of the smoothed noise).
+  The simulated gel *is* the model, so what separates the two is the sensor's noise: the figure is the largest of
+  the window's samples, so it carries their noise.  At 160 mm/s the 5 mm window holds three or four raw samples
+  (σ ≈ 0.5 N each, no smoothing within the 1 mm travel cap): a fixed 0.65 N band there failed about one run in
+  four, on a quiet machine as on a busy one (``compare --json`` gives ``smoothed_noise_n`` and
+  ``first_contact_samples`` for each trial); at the slow speeds the smoothing brings σ to 0.12–0.22 N;
 - puncture counts and depths are identical (to the 0.1 mm printed) between the run's summary table (its
   ``punct.`` column: the first puncture's depth), ``index.csv``
   (columns ``n_punctures``, the count, ``puncture_depth_mm``, the first puncture's depth, and ``puncture_depths_mm``,
@@ -145,7 +149,10 @@ def test_readme_day_two_series_then_compare_everything(tmp_path: Path) -> None:
         assert trial["speed_mm_s"] == pytest.approx(speed, rel=0.01), (slug, trial["speed_mm_s"])
         measured, predicted = trial["measured_first_contact_force_n"], trial["predicted_first_contact_force_n"]
         assert measured is not None and predicted is not None, slug
-        assert abs(measured - predicted) <= 0.5 + 0.2 * abs(predicted), (slug, measured, predicted)
+        # The largest of a few samples with σ noise lies within 4.5 σ of the noise-free largest but for ~1e-5.
+        allowed = 0.2 + 0.1 * abs(predicted) + 4.5 * trial["smoothed_noise_n"]
+        assert abs(measured - predicted) <= allowed, (slug, measured, predicted, allowed,
+                                                     trial["first_contact_samples"])
         count = int(row["n_punctures"])
         assert count == len(trial["punctures"]) == trial["measured_n_punctures"], (slug, count, trial["punctures"])
         assert row["puncture_depths_mm"] == trial["measured_puncture_depths"], (slug, row, trial["punctures"])

@@ -128,17 +128,22 @@ def test_a_burst_read_at_once_keeps_its_spacing(double: FT300Double, collector: 
         late.append(int(sample.t_mono_ns <= monotonic_ns()))  # never stamped later than its delivery
         if not delayed.is_set():
             delayed.set()
-            time.sleep(0.15)  # the injected fault: the host keeps the reader from reading for 150 ms
+            # The injected fault: the host keeps the reader from reading for 1 s.  Long, because a double that is
+            # itself descheduled by L just before it sends the frames a backlog is stamped from (its last frame
+            # then arrives L late) leaves the reader only (D + L)/10 ms frames for D of time: the driver rightly
+            # spreads them at 10·D/(D + L) ms.  A 150 ms fault read 5.4 ms under load (L ≈ 130 ms); 1 s keeps the
+            # spacing within 30 % of the period for doubles up to ~0.4 s late (100–350 ms seen on this machine).
+            time.sleep(1.0)
 
     with FT300.serial(double.port_path) as ft:
         ft.subscribe(slow_once)
         ft.subscribe(collector)
         ft.start_stream()
-        assert collector.wait_count(80)
+        assert collector.wait_count(150)
     stamps = [s.t_mono_ns for s in collector.samples]
     assert all(b > a for a, b in itertools.pairwise(stamps)), "stamps must be strictly increasing"
     assert all(late)
-    # The backlog after the delay arrived in one or two reads; its frames are still about 10 ms apart.
+    # The backlog after the delay (~100 frames) arrived in a few reads; its frames are still about 10 ms apart.
     gaps = [b - a for a, b in itertools.pairwise(stamps[1:21])]
     assert sorted(gaps)[len(gaps) // 2] == pytest.approx(SENSOR_PERIOD_NS, rel=0.3)
 
