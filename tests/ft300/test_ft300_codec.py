@@ -92,6 +92,24 @@ def test_reply_mismatches() -> None:
         codec.decode_read_reply(codec.encode_read_reply([0] * 6, slave=8), codec.READ_WRENCH)
 
 
+def test_a_read_reply_whose_byte_count_contradicts_the_request_is_refused() -> None:
+    # The right length on the wire but a byte count of 10 (five registers): the reply does not answer this request.
+    body = bytes([codec.SLAVE_ID, codec.FC_READ_HOLDING, 10]) + bytes(12)
+    with pytest.raises(ProtocolError, match="carries 10 bytes, expected 12"):
+        codec.decode_read_reply(codec.with_crc(body), codec.READ_WRENCH)
+
+
+def test_a_whole_frame_read_after_lost_sync_counts_one_resync() -> None:
+    # Line noise with no header (scanned and dropped), then one frame in one read: the fast path ends the loss of sync.
+    p = StreamParser()
+    assert p.feed(bytes(20)) == []
+    assert p.buffered == 0
+    assert len(p.feed(codec.encode_stream_frame(REF_WRENCH))) == 1
+    assert p.counters.as_dict() == {"frames": 1, "crc_failures": 0, "resyncs": 1, "bytes_skipped": 20}
+    assert len(p.feed(codec.encode_stream_frame(REF_WRENCH))) == 1
+    assert p.counters.resyncs == 1  # back in sync: the next frame is no resync
+
+
 def test_counts_saturate_instead_of_wrapping() -> None:
     assert codec.wrench_to_counts(Wrench(fx=400.0, fy=-400.0, mz=40.0)) == (32767, -32768, 0, 0, 0, 32767)
 

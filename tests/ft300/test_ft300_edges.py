@@ -22,7 +22,7 @@ from pcnl_rig.config import FT300Config, RigConfig, rig_from_dict
 from pcnl_rig.drivers.ft300 import FT300, LinkState, SensorChangedEvent, StallEvent
 from pcnl_rig.drivers.ft300.port_probe import adapter_ports, find_ft300_port
 from pcnl_rig.drivers.ft300.serial_backend import SerialBackend
-from pcnl_rig.drivers.ft300.timing import DEFAULT_STALL_S, SENSOR_PERIOD_NS, burst_stamps
+from pcnl_rig.drivers.ft300.timing import DEFAULT_STALL_S, SENSOR_PERIOD_NS, Backoff, burst_stamps
 from pcnl_rig.drivers.ft300.urcap_backend import UrcapBackend
 from pcnl_rig.errors import DeviceFault, ProtocolError, RigConnectionError, RigError, RigTimeoutError
 from pcnl_rig.records import Wrench, WrenchSample
@@ -118,6 +118,15 @@ def test_burst_stamps_go_back_at_the_sensor_cadence() -> None:
     assert tight[-1] == arrival and tight[0] > arrival - 20_000_000
     assert all(b > a for a, b in itertools.pairwise(tight))
     assert burst_stamps(arrival, arrival - 1, 1) == [arrival]
+    # Exactly at the boundary the cadence would put the first frame ON the previous stamp: spread instead.
+    edge = burst_stamps(arrival, previous_ns=arrival - 4 * SENSOR_PERIOD_NS, n=5)
+    assert edge[0] > arrival - 4 * SENSOR_PERIOD_NS and edge[-1] == arrival
+    assert all(b > a for a, b in itertools.pairwise(edge))
+
+
+def test_reconnect_backoff_doubles_up_to_its_maximum() -> None:
+    backoff = Backoff(0.1, 0.5)
+    assert [backoff.next_delay() for _ in range(6)] == pytest.approx([0.1, 0.2, 0.4, 0.5, 0.5, 0.5])
 
 
 def test_a_burst_read_at_once_keeps_its_spacing(double: FT300Double, collector: Collector) -> None:

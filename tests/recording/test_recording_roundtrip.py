@@ -114,6 +114,10 @@ def test_metadata_and_attachments_round_trip(recorded: tuple[Path, Recorded]) ->
     assert run.attachment_media_types["rig.toml"] == "application/toml"
     assert run.channel_metadata[t.FT300_WRENCH]["frame_id"] == t.FRAME_SENSOR
     assert "N" in run.channel_metadata[t.FT300_WRENCH]["units"]
+    # Every channel carries its topic's whole spec: a reader without our code learns what a topic means from it.
+    for topic in run.topics:
+        spec = t.TOPICS[topic]
+        assert run.channel_metadata[topic] == {"description": spec.description, **spec.metadata}, topic
 
 
 def test_mcap_library_reads_the_file(recorded: tuple[Path, Recorded]) -> None:
