@@ -45,7 +45,8 @@ class TopicSpec:
 TOPICS: dict[str, TopicSpec] = {
     spec.topic: spec
     for spec in (
-        TopicSpec(UR_STATE, "pcnl.RobotState", "UR5 RTDE state package, stamped at host receipt",
+        TopicSpec(UR_STATE, "pcnl.RobotState",
+                  "UR5 RTDE state package, stamped at the controller's sample time (on the host clock)",
                   {"frame_id": FRAME_BASE, "units": "tcp_pose: m, rad (rotation vector); tcp_speed: m/s, rad/s; "
                    "q: rad; qd: rad/s; controller_time_s: s (controller uptime); t_mono_ns: host monotonic ns",
                    "source": "rtde"}),
