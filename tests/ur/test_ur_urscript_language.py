@@ -17,9 +17,14 @@ def test_arithmetic_precedence_and_number_types() -> None:
         d = -2 * 3
         e = 2.5e-1 + .5
         f = 10 / 4
+        h = 10 - 3 - 2
+        i = 8 / 4 / 2
+        j = 1 - 2 + 3
     """).g
     assert g["a"] == 5.0 and g["b"] == 9 and type(g["b"]) is int and g["c"] == 1 and g["d"] == -6
     assert g["e"] == 0.75 and g["f"] == 2.5
+    # Operators of one level group from the left: (10 - 3) - 2, (8 / 4) / 2, (1 - 2) + 3.
+    assert g["h"] == 5 and g["i"] == 1.0 and g["j"] == 2
 
 
 def test_comparisons_booleans_and_strings() -> None:
