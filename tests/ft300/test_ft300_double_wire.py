@@ -32,6 +32,19 @@ def test_exception_reply_for_an_unknown_register(double: FT300Double) -> None:
         backend.disconnect()
 
 
+def test_a_read_of_some_force_registers_gets_the_live_values(double: FT300Double) -> None:
+    # Registers 180–185 hold the live wrench whatever the read's first register: Fz alone, the torques alone.
+    backend = SerialBackend(double.port_path)
+    try:
+        backend.connect()
+        fz = codec.counts_to_registers(codec.wrench_to_counts(Wrench(fz=-3.0)))[2]
+        assert backend.modbus_read(codec.REG_FORCE + 2, 1) == (fz,)
+        assert backend.modbus_read(codec.REG_FORCE + 3, 3) == (0, 0, 0)
+        assert backend.modbus_read(codec.REG_FORCE + 1, 3) == (0, fz, 0)
+    finally:
+        backend.disconnect()
+
+
 def test_another_slave_id_gets_silence(double: FT300Double) -> None:
     backend = SerialBackend(double.port_path, slave_id=8, retries=0)
     try:

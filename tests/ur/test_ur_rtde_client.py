@@ -154,6 +154,31 @@ def test_reconnect_after_drop_delivers_fresh_data(double: URControllerDouble) ->
         wait_until(lambda: double.arm.input_ints[24] == 5, what="the controller to apply the input")
 
 
+def test_a_restarted_controller_is_timed_afresh() -> None:
+    # A controller that restarts starts its uptime again: the old clock fit would date every new package by the
+    # uptime it lost (here at least 3 s) too early.  Each package's stamp must stay just before its receipt.
+    stamped: list[tuple[int, int]] = []  # (receipt, stamp) of the packages of the second controller
+    first = URControllerDouble(frequency_hz=500.0, seed=3)
+    with first:
+        client = RTDEClient("127.0.0.1", first.rtde_port, outputs=OUTPUTS, frequency_hz=500)
+        client.connect()
+        start = client.wait_for_package(0, 5).controller_time_s
+        wait_until(lambda: client.wait_for_package(0, 5).controller_time_s > start + 3.0,
+                   what="the first controller to run 3 s")
+    try:
+        with URControllerDouble(frequency_hz=500.0, seed=4, rtde_port=first.rtde_port) as second:
+            wait_until(lambda: client.reconnects >= 1, what="the client to reconnect to the restarted controller")
+            client.on_package = lambda pkg: stamped.append((monotonic_ns(), pkg.t_mono_ns))
+            wait_until(lambda: len(stamped) >= 200, what="200 packages from the restarted controller")
+            client.on_package = None
+            assert second.arm is not first.arm
+    finally:
+        client.close()
+    lag_s = [(rx - stamp) / 1e9 for rx, stamp in stamped[:200]]
+    assert min(lag_s) >= 0.0
+    assert max(lag_s) < 1.5, f"packages dated up to {max(lag_s):.2f} s before their receipt"
+
+
 def test_controller_text_messages_become_log_records(double: URControllerDouble,
                                                      caplog: pytest.LogCaptureFixture) -> None:
     texts: list[c.TextMessage] = []
