@@ -61,15 +61,17 @@ def test_device_clock_fit_recovers_offset_and_drift_from_jittery_receipts() -> N
     rng = np.random.default_rng(7)
     offset_ns, drift = 5_000_000_000.0, 50e-6  # controller uptime started 5 s after host boot; clock runs 50 ppm slow
     fit = DeviceClockFit(window=4000)
-    for k in range(3000):
+    truth = offset_ns + 105.0 * (1 + drift) * NS_PER_S
+    # 3008 pairs: the last one (47 × 64) refits the drift and takes the offset again from the whole window.
+    for k in range(3008):
         device_s = 100.0 + k * 0.002
         true_host = offset_ns + device_s * (1 + drift) * NS_PER_S
         delay = rng.exponential(200_000)  # transport delay: always positive, mostly ~0.2 ms
         fit.add(device_s, int(true_host + delay))
-    assert fit.drift_ppm == pytest.approx(50.0, abs=2.0)
-    predicted = fit.to_host_ns(105.0)
-    truth = offset_ns + 105.0 * (1 + drift) * NS_PER_S
-    assert abs(predicted - truth) < 100_000  # within 0.1 ms: the lower envelope, not the mean delay
+        if k + 1 in (3000, 3008):  # between refits, and just after one
+            assert fit.drift_ppm == pytest.approx(50.0, abs=2.0)
+            # Within 0.1 ms: the lower envelope (the least-delayed pair), not the mean nor the largest delay.
+            assert abs(fit.to_host_ns(105.0) - truth) < 100_000, k + 1
     fit.reset()
     assert not fit.ready
 
