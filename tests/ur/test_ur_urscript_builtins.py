@@ -139,6 +139,16 @@ def test_registers_and_watchdog() -> None:
     assert arm.watchdog is None  # removed when the program ended, as the manual says
 
 
+@pytest.mark.parametrize("call", ["read_input_integer_register(48)", "read_input_float_register(48)",
+                                  "write_output_integer_register(48, 1)", "read_input_integer_register(-1)"])
+def test_a_register_index_past_the_last_is_a_script_error(call: str) -> None:
+    # 48 integer and 48 float registers: 0 to 47.  The controller stops the program with a runtime error.
+    run = run_to_end(f"x = {call}")
+    assert len(run.errors) == 1
+    assert "outside 0 to 47" in run.errors[0].text, run.errors[0].text
+    assert "x" not in run.g
+
+
 def test_watchdog_stops_the_program_when_its_input_is_not_updated() -> None:
     run = start("""
         rtde_set_watchdog("input_int_register_24", 10, "stop")
