@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 
 import pytest
@@ -68,8 +69,9 @@ def test_streaming_sensor_ignores_modbus_and_stops_on_the_jam(double: FT300Doubl
         port.write(b"\xff" * 16)
         # After the jam the line goes quiet (a frame may still be on its way) and Modbus answers again.
         port.timeout = 0.2
+        deadline = time.monotonic() + 10.0  # bounds a sensor that ignored the jam: it would stream forever
         while port.read(16):
-            pass
+            assert time.monotonic() < deadline, "the sensor kept streaming after 16 bytes of 0xFF"
         assert not double.streaming
         port.write(codec.READ_YEAR.encode())
         assert port.read(7) == codec.encode_read_reply([2019])
