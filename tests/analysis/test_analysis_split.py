@@ -44,3 +44,11 @@ def test_fit_split_holds_out_the_odd_files_only(tmp_path: Path, capsys: pytest.C
     assert fitted == {"run0", "run2", "run4"}
     assert held == {"run1", "run3"}
     assert not fitted & held  # a held-out file that was also fitted would flatter the model
+
+
+def test_a_group_is_the_name_without_its_whole_trailing_number() -> None:
+    # run7 … run10 are one group of four (the number's width changes at 10): half fitted, half held out.
+    names = ["run7", "run8", "run9", "run10"]
+    fit, hold = split_alternate(names)
+    assert len(fit) == 2 and len(hold) == 2
+    assert set(fit).isdisjoint(hold) and sorted(fit + hold) == [0, 1, 2, 3]
