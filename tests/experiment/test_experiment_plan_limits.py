@@ -70,3 +70,18 @@ def test_the_clearance_range_holds_at_its_edges() -> None:
         data["approach"]["clearance_mm"] = bad
         with pytest.raises(ConfigError, match=r"<edge>.*approach\.clearance_mm.*5"):
             protocol_from_dict(data, "<edge>")
+
+
+@pytest.mark.parametrize(("order", "expected"), [
+    ("speed_first", [(10.0, 5.0), (10.0, 8.0), (20.0, 5.0), (20.0, 8.0)]),
+    ("depth_first", [(10.0, 5.0), (20.0, 5.0), (10.0, 8.0), (20.0, 8.0)]),
+])
+def test_trials_follow_the_series_order_one_fresh_site_each(order: str, expected: list[tuple[float, float]]) -> None:
+    data = fast_protocol_dict()
+    data["series"].update(speeds_mm_s=[10.0, 20.0], depths_mm=[5.0, 8.0], order=order)
+    protocol = protocol_from_dict(data, "<order>")
+    plan = build_plan(protocol, RigConfig())
+    assert [(t.speed_mm_s, t.depth_mm) for t in plan.trials] == expected
+    assert [t.site.name for t in plan.trials] == [s.name for s in protocol.sites[:4]]  # sites in file order
+    for t in plan.trials:
+        assert t.phase("insert").speed_mm_s == t.speed_mm_s
