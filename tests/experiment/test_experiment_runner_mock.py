@@ -67,6 +67,9 @@ def test_full_series_succeeds_and_files_load(rig: tuple[Rig, MockRobot, MockSens
         run = load_run(t.path)
         assert run.status == "success"
         assert run.metadata["run_start"]["operator"] == "test"
+        # The index names each recording relative to the series folder, so the folder can be moved or copied.
+        assert not Path(row["file"]).is_absolute()
+        assert (result.out_dir / row["file"]).resolve() == t.path.resolve()
         # The deepest tip position reached is the planned depth (mock arm: exact), recorded in the index.
         assert float(row["max_depth_mm"]) == pytest.approx(t.trial.depth_mm, abs=1.0)
         assert float(row["peak_force_n"]) > 0.5
