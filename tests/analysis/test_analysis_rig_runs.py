@@ -40,6 +40,25 @@ def series(tmp_path_factory: pytest.TempPathFactory) -> Any:
     return result.series
 
 
+@pytest.fixture(scope="module")
+def hidden_puncture_series(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """Four 20 mm/s insertions to 40 mm on the simulated rig, one per site.
+
+    The gel's ~0.5 N puncture drop lies inside the FT300's noise band at 100 Hz, but the noise sometimes lifts it
+    out (about one trial in five on this rig, and a synthetic check of 400 seeded strokes gave 82 with a detected
+    puncture): one recording cannot be relied on to hide it.  Of four, all four show one about once in 600.
+    """
+    d = tmp_path_factory.mktemp("rig4")
+    text = DEMO_PROTOCOL.read_text(encoding="utf-8").replace("depths_mm = [50.0, 100.0, 150.0]", "depths_mm = [40.0]")
+    text = text.replace("repeats = 1", "repeats = 4")
+    assert "depths_mm = [40.0]" in text and "repeats = 4" in text
+    protocol = d / "four-trials.toml"
+    protocol.write_text(text, encoding="utf-8")
+    result = run_demo(d / "runs", protocol_path=protocol, console=Console(record=True, width=120), progress=False)
+    assert result.series.status == "success", result.series.reason
+    return result.series
+
+
 def _json(command: str, args: list[str]) -> tuple[int, dict[str, Any]]:
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
@@ -89,13 +108,16 @@ def test_a_trial_that_cannot_be_compared_does_not_stop_the_others(series: Any, t
     assert "no tissue contact" in res["failed"][0]["error"]
 
 
-def test_fit_on_a_rig_recording_without_a_detected_puncture(series: Any, tmp_path: Path) -> None:
+def test_fit_on_a_rig_recording_without_a_detected_puncture(hidden_puncture_series: Any, tmp_path: Path) -> None:
     # The situation under test: the gel's ~0.5 N puncture drop is inside the FT300's noise band at 100 Hz, so the run
-    # summary (index.csv) found no puncture.
-    row = pd.read_csv(series.index_path, dtype=str, keep_default_na=False).iloc[0]
-    assert int(row["n_punctures"]) == 0, row.to_dict()
+    # summary (index.csv) found no puncture: a trial of the four where it did not.
+    index = pd.read_csv(hidden_puncture_series.index_path, dtype=str, keep_default_na=False)
+    assert len(index) == 4 and (index["status"] == "success").all(), index.to_dict("records")
+    hidden = index[index["n_punctures"].astype(int) == 0]
+    assert len(hidden) > 0, index.to_dict("records")
+    recording = hidden_puncture_series.out_dir / hidden.iloc[0]["file"]
     params = tmp_path / "fit.toml"
-    rc, res = _json("fit", [str(series.out_dir), "--out", str(params)])
+    rc, res = _json("fit", [str(recording), "--out", str(params)])
     assert rc == 0 and params.is_file()
     est = res["estimates"]
     # What the data determine is fitted (the force after the hidden puncture: cutting and friction, and the
@@ -108,7 +130,7 @@ def test_fit_on_a_rig_recording_without_a_detected_puncture(series: Any, tmp_pat
     # The simulated gel is the gel10 preset: after its puncture about 0.5 N of cutting force.
     assert est["cutting_force_n"]["ci_low"] <= 0.5 <= est["cutting_force_n"]["ci_high"], est["cutting_force_n"]
     # The fitted set reproduces the recording within the sensor's noise (σ ≈ 0.5 N per sample).
-    rc, cmp = _compare_json([str(series.out_dir), "--params", str(params), "--no-align", "--no-report"])
+    rc, cmp = _compare_json([str(recording), "--params", str(params), "--no-align", "--no-report"])
     assert rc == 0
     (trial,) = cmp["trials"]
     assert trial["rmse_insertion_n"] < 0.8, trial
