@@ -15,6 +15,8 @@ from dataclasses import dataclass
 NS_PER_S = 1_000_000_000
 #: The drift is estimated only from pairs spanning at least this much device time.
 MIN_DRIFT_SPAN_S = 1.0
+#: The drift is fitted through the least-delayed pair of each of this many consecutive stretches of the window.
+ENVELOPE_SEGMENTS = 8
 
 
 def monotonic_ns() -> int:
@@ -61,8 +63,8 @@ class DeviceClockFit:
 
     Each received package gives a pair (device time, host receipt time).  Receipt time = send time + a positive,
     jittery transport delay, so the *lower envelope* of the pairs is the best estimate of the true mapping.  The fit
-    keeps a sliding window, and estimates drift by least squares and the offset from the minimum residual (the packet
-    that was delayed least).
+    keeps a sliding window, and estimates drift by least squares through its lower envelope and the offset from the
+    minimum residual (the packet that was delayed least).
 
     :param window: number of recent pairs kept.
     """
@@ -100,6 +102,12 @@ class DeviceClockFit:
             self._offset_ns = candidate
 
     def _refit_drift(self) -> None:
+        """Drift from the lower envelope: the least-delayed pair of each of :data:`ENVELOPE_SEGMENTS` stretches.
+
+        A least-squares line through every pair follows the delays too: on a busy host the packages of the last
+        second can all arrive ~15 ms late, which tilted a 4 s fit by 3700 ppm (5660 ppm read for 2000).  One pair
+        per stretch that got through quickly is enough for the envelope, and a busy host still lets some through.
+        """
         n = len(self._pairs)
         if n < 2:
             return
@@ -107,18 +115,27 @@ class DeviceClockFit:
         if self._pairs[-1][0] - d0 < MIN_DRIFT_SPAN_S:
             # Over a short span, receipt jitter swamps any real drift: keep the previous estimate.
             return
-        sx = sy = sxx = sxy = 0.0
-        for d, h in self._pairs:
-            x = d - d0
-            y = (h - h0) / NS_PER_S
-            sx += x
-            sy += y
-            sxx += x * x
-            sxy += x * y
-        den = n * sxx - sx * sx
+        segments = min(ENVELOPE_SEGMENTS, n)
+        lows: list[tuple[float, float]] = []
+        for k in range(segments):
+            lo, hi = k * n // segments, (k + 1) * n // segments
+            best: tuple[float, float] | None = None
+            for i in range(lo, hi):
+                d, h = self._pairs[i]
+                x, y = d - d0, (h - h0) / NS_PER_S
+                if best is None or y - x < best[1] - best[0]:
+                    best = (x, y)
+            if best is not None:
+                lows.append(best)
+        m = len(lows)
+        sx = sum(x for x, _ in lows)
+        sy = sum(y for _, y in lows)
+        sxx = sum(x * x for x, _ in lows)
+        sxy = sum(x * y for x, y in lows)
+        den = m * sxx - sx * sx
         if den <= 1e-12:
             return
-        slope = (n * sxy - sx * sy) / den
+        slope = (m * sxy - sx * sy) / den
         self._drift = slope - 1.0
 
     @property

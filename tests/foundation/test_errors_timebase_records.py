@@ -76,6 +76,22 @@ def test_device_clock_fit_recovers_offset_and_drift_from_jittery_receipts() -> N
     assert not fit.ready
 
 
+def test_device_clock_drift_ignores_a_busy_stretch_of_late_receipts() -> None:
+    # As a loaded host receives them: 4 s at 500 Hz, and through the last second most packages wait ~15 ms in the
+    # socket (the reader was descheduled), a few got through at once.  A least-squares line through every pair read
+    # 5660 ppm for 2000 (a test under load); the lower envelope of the window is not tilted by the late stretch.
+    rng = np.random.default_rng(11)
+    drift = 2000e-6
+    fit = DeviceClockFit(window=2000)
+    for k in range(2000):
+        device_s = 10.0 + k * 0.002
+        delay = rng.exponential(300_000)
+        if k >= 1500 and k % 40:
+            delay += 15_000_000
+        fit.add(device_s, int(device_s * (1 + drift) * NS_PER_S + delay))
+    assert fit.drift_ppm == pytest.approx(2000.0, abs=100.0)
+
+
 def test_rotvec_matrix_round_trip_and_tool_axis() -> None:
     down = Pose(0.4, 0.0, 0.3, math.pi, 0.0, 0.0)
     assert np.allclose(down.tool_z(), [0.0, 0.0, -1.0])

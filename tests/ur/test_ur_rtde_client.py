@@ -93,8 +93,8 @@ def test_fieldbus_registers_in_use_suggest_the_upper_range() -> None:
         # The upper range is free.
         with RTDEClient("127.0.0.1", d.rtde_port, outputs=OUTPUTS, inputs=("input_int_register_24",)) as ok:
             ok.send_inputs([7])
-            ok.wait_for_package(monotonic_ns(), 5)
-        assert d.arm.input_ints[24] == 7
+            # The double applies inputs on its own thread: a package sent after ours is no proof it read them.
+            wait_until(lambda: d.arm.input_ints[24] == 7, what="the controller to apply the input")
 
 
 def test_inputs_reach_the_controller(double: URControllerDouble) -> None:
@@ -214,9 +214,7 @@ def test_falls_back_to_protocol_1_on_an_old_controller() -> None:
         pkgs = _collect(client, 5)
         assert pkgs[-1].values["robot_mode"] == 7
         client.send_inputs([9])
-        client.wait_for_package(monotonic_ns(), 5)
-        client.wait_for_package(monotonic_ns(), 5)
-        assert d.arm.input_ints[24] == 9
+        wait_until(lambda: d.arm.input_ints[24] == 9, what="the controller to apply the input")
 
 
 def test_pause_and_resume(double: URControllerDouble) -> None:
