@@ -45,8 +45,8 @@ def hidden_puncture_series(tmp_path_factory: pytest.TempPathFactory) -> Any:
     """Four 20 mm/s insertions to 40 mm on the simulated rig, one per site.
 
     The gel's ~0.5 N puncture drop lies inside the FT300's noise band at 100 Hz, but the noise sometimes lifts it
-    out (about one trial in five on this rig, and a synthetic check of 400 seeded strokes gave 82 with a detected
-    puncture): one recording cannot be relied on to hide it.  Of four, all four show one about once in 600.
+    out, or makes a drop of its own (index.csv of one run under load: punctures at 1.6, 1.2, 30.5 and 1.4 mm, the
+    fit of the first still finding none): one recording cannot be relied on to hide it, four make it likely.
     """
     d = tmp_path_factory.mktemp("rig4")
     text = DEMO_PROTOCOL.read_text(encoding="utf-8").replace("depths_mm = [50.0, 100.0, 150.0]", "depths_mm = [40.0]")
@@ -109,15 +109,20 @@ def test_a_trial_that_cannot_be_compared_does_not_stop_the_others(series: Any, t
 
 
 def test_fit_on_a_rig_recording_without_a_detected_puncture(hidden_puncture_series: Any, tmp_path: Path) -> None:
-    # The situation under test: the gel's ~0.5 N puncture drop is inside the FT300's noise band at 100 Hz, so the run
-    # summary (index.csv) found no puncture: a trial of the four where it did not.
+    # The situation under test: the gel's ~0.5 N puncture drop is inside the FT300's noise band at 100 Hz, so the fit
+    # finds no puncture: the first of the four trials where it says so.
     index = pd.read_csv(hidden_puncture_series.index_path, dtype=str, keep_default_na=False)
     assert len(index) == 4 and (index["status"] == "success").all(), index.to_dict("records")
-    hidden = index[index["n_punctures"].astype(int) == 0]
-    assert len(hidden) > 0, index.to_dict("records")
-    recording = hidden_puncture_series.out_dir / hidden.iloc[0]["file"]
     params = tmp_path / "fit.toml"
-    rc, res = _json("fit", [str(recording), "--out", str(params)])
+    fits = []
+    for name in index["file"]:
+        recording = hidden_puncture_series.out_dir / name
+        rc, res = _json("fit", [str(recording), "--out", str(params)])
+        fits.append((name, rc, res["notes"][:1]))
+        if any("no puncture found" in n for n in res["notes"]):
+            break
+    else:
+        raise AssertionError(f"the fit found a puncture in each of the four trials: {fits}")
     assert rc == 0 and params.is_file()
     est = res["estimates"]
     # What the data determine is fitted (the force after the hidden puncture: cutting and friction, and the
@@ -126,7 +131,6 @@ def test_fit_on_a_rig_recording_without_a_detected_puncture(hidden_puncture_seri
         assert est[name]["fitted"] and est[name]["value"] > 0, (name, est[name])
     for name in ("puncture_force_n", "puncture_depth_mm"):
         assert not est[name]["fitted"] and est[name]["ci"] == "none", (name, est[name])
-    assert any("no puncture found" in n for n in res["notes"]), res["notes"]
     # The simulated gel is the gel10 preset: after its puncture about 0.5 N of cutting force.
     assert est["cutting_force_n"]["ci_low"] <= 0.5 <= est["cutting_force_n"]["ci_high"], est["cutting_force_n"]
     # The fitted set reproduces the recording within the sensor's noise (σ ≈ 0.5 N per sample).
