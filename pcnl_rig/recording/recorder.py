@@ -594,15 +594,34 @@ class Recorder:
         self.close()
 
 
+#: Records of the foxglove SDK's own loggers (its sinks' write errors) forwarded at most once per this many seconds
+#: per recorder and message.  Unthrottled they fed back: after one file's write failed, each message for it made
+#: the SDK log "error logging message", which the log handler wrote again, to it and to every other recording: a
+#: series file took 1458 such /log messages in 84 ms and filled the disk space the trial file had left.
+SDK_LOG_INTERVAL_S = 1.0
+
+
 class _RecorderLogHandler(logging.Handler):
     """Forwards log records to :meth:`Recorder.log` (non-blocking)."""
 
     def __init__(self, recorder: Recorder, level: int) -> None:
         super().__init__(level)
         self._recorder = recorder
+        self._sdk_last: dict[str, int] = {}
+
+    def _throttled(self, record: logging.LogRecord) -> bool:
+        if not record.name.startswith("foxglove"):
+            return False
+        now = monotonic_ns()
+        key = f"{record.name}:{record.msg}"
+        last = self._sdk_last.get(key)
+        if last is not None and now - last < SDK_LOG_INTERVAL_S * 1e9:
+            return True
+        self._sdk_last[key] = now
+        return False
 
     def emit(self, record: logging.LogRecord) -> None:
-        if self._recorder._closing:
+        if self._recorder._closing or self._throttled(record):
             return
         try:
             message = record.getMessage()

@@ -83,9 +83,16 @@ class SimulatedRun:
         self.thread.join(30)
 
 
-async def _receive(port: int, topics: list[str], want: int) -> tuple[dict[str, dict], dict[str, list[bytes]]]:
-    """Connect as Foxglove does, subscribe to ``topics``, collect ``want`` messages of each."""
+async def _receive(port: int, topics: list[str], want: int, listening: list[str] | None = None,
+                   ) -> tuple[dict[str, dict], dict[str, list[bytes]]]:
+    """Connect as Foxglove does, subscribe to ``topics``, collect ``want`` messages of each.
+
+    :param listening: filled with the server's listening addresses once connected (while it certainly serves: a
+        short run may have ended and closed it by the time the messages are in, on a busy machine).
+    """
     async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"]) as ws:
+        if listening is not None:
+            listening[:] = listening_addresses(port)
         channels: dict[str, dict] = {}
         got: dict[str, list[bytes]] = {topic: [] for topic in topics}
         by_sub: dict[int, str] = {}
@@ -182,14 +189,15 @@ def test_the_demo_serves_a_simulated_run_live_to_a_websocket_client(tmp_path: Pa
         deadline = time.monotonic() + 120  # the simulated rig takes a while to start on a busy machine
         while True:
             try:
-                return await _receive(port, [t.FT300_WRENCH, t.UR_TCP_POSE], 20)
+                return await _receive(port, [t.FT300_WRENCH, t.UR_TCP_POSE], 20, listening)
             except OSError:
                 if time.monotonic() > deadline or not runner.is_alive():
                     raise
                 await asyncio.sleep(0.05)
 
+    listening: list[str] = []
     channels, got = asyncio.run(client())
-    assert listening_addresses(port) == ["127.0.0.1"]
+    assert listening == ["127.0.0.1"]
     runner.join(200)
     assert "error" not in outcome, outcome.get("error")
     force_z = [json.loads(p)["force"]["z"] for p in got[t.FT300_WRENCH]]

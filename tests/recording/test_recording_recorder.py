@@ -166,6 +166,25 @@ def test_the_run_s_log_records_go_to_the_log_topic_while_the_recorder_is_open(tm
     assert len(load_run(tmp_path / "quiet.mcap")[t.LOG]) == 0
 
 
+def test_the_sdks_own_write_errors_are_recorded_once_a_second_not_fed_back(tmp_path: Path) -> None:
+    # After one file's write fails, every message for it makes the foxglove SDK log "error logging message"; written
+    # again by the log handler, each made another (1458 in 84 ms in a series file, which then filled the disk).
+    sdk = logging.getLogger("foxglove.log_sink_set")
+    ours = logging.getLogger("pcnl_rig.test_recorder")
+    path = tmp_path / "storm.mcap"
+    with Recorder(path, run_start={}) as rec:
+        start = time.monotonic()
+        for _ in range(2000):
+            sdk.warning("error logging message: %s", "McapError(AttemptedWriteAfterFailure)")
+        seconds = time.monotonic() - start  # a few ms; one record per started second of it
+        for k in range(3):
+            ours.warning("ours %d", k)  # the project's own records are all kept
+        rec.stop("success", "")
+    lg = load_run(path)[t.LOG]
+    assert 1 <= lg["message"].str.startswith("error logging message").sum() <= 1 + int(seconds)
+    assert lg["message"].str.startswith("ours").sum() == 3
+
+
 def test_calls_after_close_are_counted_not_raised(tmp_path: Path) -> None:
     rec = Recorder(tmp_path / "late.mcap", run_start={})
     rec.stop("success", "")
