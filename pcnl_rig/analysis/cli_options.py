@@ -27,8 +27,8 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                    help="force rise (on the smoothed force) that counts as contact, used as given (default: the noise "
                         "band, 5 σ of the smoothed force before motion, at least 0.05 N)")
     s.add_argument("--puncture-drop", type=float, default=None, metavar="N",
-                   help="force drop that counts as a puncture, used as given (default: the noise band, at least "
-                        "0.1 N)")
+                   help="force drop that counts as a puncture, used as given, on rig recordings too (default: the "
+                        "noise band, at least 0.1 N; a rig recording: the run summary's punctures)")
     s.add_argument("--puncture-window", type=float, default=2.0, metavar="MM",
                    help="the drop must happen within this much travel (default %(default)s mm)")
     s.add_argument("--knee", type=float, default=0.25, metavar="RATIO",

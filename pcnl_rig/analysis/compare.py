@@ -102,7 +102,7 @@ class TrialComparison:
         # were taken through (samples), its σ, and how many samples the first-contact window held (at 160 mm/s
         # and 100 Hz about three, so that figure carries nearly the raw noise).
         row.update(noise_n=self.seg.noise_n, smooth_n=self.seg.smooth_n,
-                   smoothed_noise_n=self.seg.noise_n / math.sqrt(max(1, self.seg.smooth_n)),
+                   smoothed_noise_n=self.seg.smoothed_noise_n,
                    first_contact_samples=int(first_contact_window(self.trace, self.seg,
                                                                   self.seg.contact_depth_mm).sum()))
         for prefix, figs in (("measured", self.measured_figures), ("predicted", self.predicted_figures)):
@@ -185,18 +185,6 @@ def first_contact_force(trace: NeedleTrace, seg: Segmentation, force: np.ndarray
     return float(force[window].max()) if window.any() else float("nan")
 
 
-def _smoothed_where_finite(x: np.ndarray, n: int) -> np.ndarray:
-    """:func:`moving_average` over the finite samples only; NaN stays NaN (a prediction outside its range)."""
-    ok = np.isfinite(x)
-    if n <= 1:
-        return np.where(ok, x, np.nan)
-    kernel = np.ones(n)
-    num = np.convolve(np.where(ok, x, 0.0), kernel, mode="same")
-    den = np.convolve(ok.astype(float), kernel, mode="same")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(ok, num / den, np.nan)
-
-
 def _ffill(x: np.ndarray) -> np.ndarray:
     """NaN replaced by the last finite value before it (0 at the start)."""
     ok = np.isfinite(x)
@@ -236,7 +224,7 @@ def compare_trace(trace: NeedleTrace, predictor: Predictor, options: SegmentOpti
     # measured figure is always taken on the smoothed force: against the raw prediction it read 0.5–0.7 N low at
     # the thesis' slow speeds (gel10: 0.8–1.1 N measured against 1.5 N) while the curves agreed.
     predicted = replace(predicted, first_contact_force_n=first_contact_force(
-        trace, seg, _smoothed_where_finite(pred, seg.smooth_n), seg.contact_depth_mm))
+        trace, seg, moving_average(pred, seg.smooth_n), seg.contact_depth_mm))
     scored = seg.insertion_mask | seg.mask(Phase.RETRACTION)
     both = scored & np.isfinite(pred)
     corr = float(np.corrcoef(trace.force_n[both], pred[both])[0, 1]) if both.sum() > 2 and \

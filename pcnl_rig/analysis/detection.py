@@ -86,13 +86,20 @@ def find_punctures(force: np.ndarray, depth: np.ndarray, t: np.ndarray, start: i
 
 
 def moving_average(x: np.ndarray, n: int) -> np.ndarray:
-    """Centred moving average over ``n`` samples (edges use the samples available)."""
+    """Centred moving average over ``n`` samples (edges use the samples available).
+
+    A sample that is not finite (a prediction outside its range, a reading lost) stays NaN and is left out of its
+    neighbours' means rather than spread over ``n`` of them.
+    """
+    x = np.asarray(x, dtype=float)
+    ok = np.isfinite(x)
     if n <= 1:
-        return np.asarray(x, dtype=float).copy()
+        return np.where(ok, x, np.nan)
     kernel = np.ones(n)
-    num = np.convolve(x, kernel, mode="same")
-    den = np.convolve(np.ones_like(x, dtype=float), kernel, mode="same")
-    return num / den
+    num = np.convolve(np.where(ok, x, 0.0), kernel, mode="same")
+    den = np.convolve(ok.astype(float), kernel, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(ok, num / den, np.nan)
 
 
 @dataclass(frozen=True)

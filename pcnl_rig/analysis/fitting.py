@@ -417,15 +417,7 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
     if n <= m:
         raise RigError(f"fit: {n} samples for {m} parameters; need more data")
     s2 = float(np.dot(r, r)) / (n - m)
-    # A nuisance no sample depends on (the retraction offset of a run without a usable retraction) has a zero
-    # column; leave it out of the inversion rather than call the whole fit unidentifiable.
-    active = np.flatnonzero(np.any(jac != 0.0, axis=0))
-    cov = np.zeros((m, m))
-    try:
-        sub = jac[:, active]
-        cov[np.ix_(active, active)] = np.linalg.inv(sub.T @ sub) * s2
-    except np.linalg.LinAlgError as err:
-        raise RigError("fit: parameters are not identifiable from these runs (singular Jacobian)") from err
+    cov = _covariance(jac, s2)
     n_eff = float(sum((b.weight * rms_val) ** 2 * b.depth.size for b in problem.blocks
                       for st, rms_val in rms.items() if st == b.stage))
     dof = max(1.0, n_eff - m)
@@ -460,6 +452,34 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
     return fit if punctured else _better_with_puncture_at_contact(fit, traces, segs, options, lead_mm)
 
 
+#: Singular values (of the column-scaled Jacobian) below this fraction of the largest are directions the data do not
+#: determine: a variance along them would be set by rounding (a poorly determined gel fit once gave negative ones).
+_RANK_TOLERANCE = 1e-6
+
+
+def _covariance(jac: np.ndarray, s2: float) -> np.ndarray:
+    """The parameters' covariance, s² (JᵀJ)⁻¹, with NaN for each parameter in a direction the data do not determine.
+
+    The columns are scaled to unit length first: the parameters span N/mm² to mm.  A parameter no sample depends on
+    (the retraction offset of a run without a usable retraction) has a zero column and variance 0: it is a nuisance
+    left where it started, not a reason to call the rest undetermined.
+    """
+    m = jac.shape[1]
+    cov = np.zeros((m, m))
+    active = np.flatnonzero(np.any(jac != 0.0, axis=0))
+    if active.size == 0:
+        return cov
+    scale = 1.0 / np.linalg.norm(jac[:, active], axis=0)
+    _, sv, vt = np.linalg.svd(jac[:, active] * scale, full_matrices=False)
+    keep = sv > _RANK_TOLERANCE * sv[0]
+    sub = (vt[keep].T / sv[keep] ** 2) @ vt[keep] * np.outer(scale, scale) * s2
+    undetermined = np.any(np.abs(vt[~keep]) > 1e-3, axis=0)
+    sub[undetermined, :] = np.nan
+    sub[:, undetermined] = np.nan
+    cov[np.ix_(active, active)] = sub
+    return cov
+
+
 def _puncture_at_contact(trace: NeedleTrace, seg: Segmentation) -> Segmentation:
     """``seg`` with a puncture of no drop at its contact: the insertion after it labelled steady advance."""
     c, end = seg.contact_index, seg.insertion_end_index
@@ -479,7 +499,8 @@ def _better_with_puncture_at_contact(loading: OkamuraFit, traces: Sequence[Needl
                                      options: SegmentOptions | None, lead_mm: float) -> OkamuraFit:
     """Without a detected puncture, the other reading of the data: a puncture too small to leave the noise band,
     right at the contact (the gel on the FT300: its ~0.5 N drop within 1.5 mm), then cutting and friction.  The
-    reading whose residuals are smaller is kept; in this one only the puncture itself is not determined."""
+    reading whose residuals are smaller is kept; in this one the puncture and the loading before it are not
+    determined."""
     at_contact = [_puncture_at_contact(t, sg) for t, sg in zip(traces, segs, strict=True)]
     try:
         early = _fit(traces, options, at_contact, lead_mm)
@@ -488,13 +509,21 @@ def _better_with_puncture_at_contact(loading: OkamuraFit, traces: Sequence[Needl
     if _sum_squares(early) >= _sum_squares(loading):
         return loading
     est = dict(early.estimates)
-    for name in ("puncture_force_n", "puncture_depth_mm"):
-        est[name] = _undetermined(est[name].value)
+    # The loading before a puncture at the contact is not seen: the stiffness comes from the one-curve reading (the
+    # only loading these runs show), the threshold is that curve's force at the early reading's puncture depth, all
+    # marked not determined.  The early reading's own a1, a2 rest on no samples (1257 N/mm and a 508 N threshold
+    # were written for a gel recording).
+    a1, a2 = loading.estimates["a1_n_per_mm"].value, loading.estimates["a2_n_per_mm2"].value
+    xp = max(est["puncture_depth_mm"].value, 0.0)
+    est["a1_n_per_mm"], est["a2_n_per_mm2"] = _undetermined(a1), _undetermined(a2)
+    est["puncture_force_n"] = _undetermined(max(a1 * xp + a2 * xp * xp, 0.0))
+    est["puncture_depth_mm"] = _undetermined(xp)
     note = ("no puncture found in any run: read as a puncture smaller than the noise band at the contact (it fits "
             "better than one loading curve); cutting force and friction are fitted from the contact on, the puncture "
             "threshold and depth are not determined by these runs")
     rest = tuple(n for n in early.notes if not n.startswith("one punctured run"))  # no puncture was seen
-    return replace(early, estimates=est, notes=(note, *rest))
+    return replace(early, params=OkamuraParams(**{k: e.value for k, e in est.items()}), estimates=est,
+                   notes=(note, *rest))
 
 
 def _undetermined(value: float) -> Estimate:

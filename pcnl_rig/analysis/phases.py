@@ -89,6 +89,8 @@ class Segmentation:
     baseline_n: float  # median force before motion (zero for a well-zeroed sensor)
     punctures: tuple[PunctureEvent, ...] = field(default=())
     smooth_n: int = 1  # moving-mean window of the detection (samples), matched to the sensor's noise
+    #: σ of the smoothed force before motion (the noise band's, :class:`detection.NoiseBand`); NaN: not measured.
+    smoothed_noise_n: float = float("nan")
 
     def mask(self, *phases: Phase) -> np.ndarray:
         """Boolean mask of the samples in any of ``phases``."""
@@ -264,4 +266,5 @@ def _label(trace: NeedleTrace, punctures: list[PunctureEvent], contact: int, end
         labels[retr_idx[-1] + 1:] = str(Phase.WITHDRAWN)
     return Segmentation(labels=labels, contact_index=contact, contact_depth_mm=float(trace.depth_mm[contact]),
                         insertion_end_index=end, speed_mm_s=speed, noise_n=band.sigma_n, baseline_n=band.baseline_n,
-                        punctures=tuple(punctures), smooth_n=band.smooth_n)
+                        punctures=tuple(punctures), smooth_n=band.smooth_n,
+                        smoothed_noise_n=band.smoothed_sigma_n)

@@ -5,7 +5,7 @@ phases on ``/experiment/events``; its ``/needle`` depth is registered to the gel
 instead of guessing from the motion: the approach at 80 mm/s is faster than most insertions and dominates any speed
 estimated from the velocity; the contact is where the commanded tip reaches the surface.  The punctures come from
 the insert phase's samples through :func:`pcnl_rig.analysis.detection.insertion_events`, the same call the run
-summary makes, so both report the same punctures.
+summary makes, so both report the same punctures (unless the user gives a puncture drop or window of their own).
 """
 
 from __future__ import annotations
@@ -64,9 +64,15 @@ def rig_insertion(run: RunLike) -> RigInsertion | None:
 MIN_INSERT_SAMPLES = 10
 
 
-def insert_phase_events(run: RunLike, ins: RigInsertion) -> tuple[InsertionEvents, np.ndarray] | None:
+def insert_phase_events(run: RunLike, ins: RigInsertion,
+                        options: SegmentOptions | None = None) -> tuple[InsertionEvents, np.ndarray] | None:
     """:func:`insertion_events` of the ``/needle`` samples of the insert phase, as recorded (not retimed), and the
-    time of each of those samples; None when the phase holds too few samples."""
+    time of each of those samples; None when the phase holds too few samples.
+
+    :param options: a puncture drop and window given by the user (``--puncture-drop``, ``--puncture-window``); the
+        defaults are the run summary's, so that without them both report the same punctures.
+    """
+    opt = options or SegmentOptions()
     frame = run.topics[NEEDLE_TOPIC].sort_index()
     t = np.asarray(frame.index, dtype=float)
     m = (t >= ins.t_start_s) & (t < ins.t_end_s)
@@ -75,7 +81,8 @@ def insert_phase_events(run: RunLike, ins: RigInsertion) -> tuple[InsertionEvent
     ok = np.isfinite(d) & np.isfinite(f)
     if ok.sum() < MIN_INSERT_SAMPLES:
         return None
-    return insertion_events(d[ok], f[ok]), t[m][ok]
+    return (insertion_events(d[ok], f[ok], puncture_drop_n=opt.puncture_drop_n, window_mm=opt.puncture_window_mm),
+            t[m][ok])
 
 
 def punctures_on_trace(ev: InsertionEvents, t_samples: np.ndarray, trace: NeedleTrace) -> list[PunctureEvent]:
@@ -108,7 +115,7 @@ def measured_run(run: RunLike, options: SegmentOptions | None = None, name: str 
     trace = trace_from_run(run, name)
     opt = options or SegmentOptions()
     ins = rig_insertion(run)
-    found = insert_phase_events(run, ins) if ins is not None else None
+    found = insert_phase_events(run, ins, opt) if ins is not None else None
     if ins is None or found is None:
         return MeasuredRun(trace, opt)
     ev, t_samples = found

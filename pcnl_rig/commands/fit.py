@@ -61,8 +61,8 @@ def run_fit(args: argparse.Namespace) -> int:
     from pcnl_rig.model import load_params, preset, save_params
 
     options = segment_options(args)
-    # A rig trial is segmented with what its recording says (protocol speed, surface, the run summary's punctures),
-    # as in 'compare'; an imported file with the options.
+    # A rig trial is segmented with what its recording says (protocol speed, surface, the run summary's punctures
+    # unless --puncture-drop/--puncture-window say otherwise), as in 'compare'; an imported file with the options.
     fit_paths, hold_paths = expand_run_paths(args.runs), expand_run_paths(args.holdout) if args.holdout else []
     # Names unique over all runs (two series of one protocol have the same trial names): the rig runs are told
     # apart by name below.

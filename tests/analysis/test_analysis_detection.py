@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pcnl_rig.analysis.detection import first_above, left_noise_band, noise_band
 
@@ -68,3 +69,14 @@ def test_contact_is_a_rise_above_the_resting_level_not_above_zero() -> None:
         band = noise_band(f + offset, 100.0, slice(0, 200), speed_mm_s=5.8)
         found.append(first_above(f + offset, band, band.contact_threshold(None), start=200))
     assert found[1] is not None and found[0] == found[1] == found[2]
+
+
+def test_the_moving_average_leaves_a_missing_sample_out_of_its_neighbours() -> None:
+    from pcnl_rig.analysis.detection import moving_average
+
+    x = np.array([1.0, 2.0, np.nan, 4.0, 5.0, 6.0])
+    out = moving_average(x, 3)
+    assert np.isnan(out[2])  # stays missing
+    assert out[1] == pytest.approx(1.5) and out[3] == pytest.approx(4.5)  # means of the finite neighbours
+    assert out[4] == pytest.approx(5.0) and out[5] == pytest.approx(5.5)  # untouched by the gap; edge: 2 samples
+    np.testing.assert_array_equal(moving_average(x, 1)[[0, 1, 3]], x[[0, 1, 3]])

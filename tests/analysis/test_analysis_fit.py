@@ -102,3 +102,43 @@ def test_jackknife_widens_intervals_when_runs_differ() -> None:
     assert wide.stderr > 5 * narrow.stderr
     assert not narrow.contains(0.0125) or not narrow.contains(0.0115)  # too narrow to cover the spread
     assert wide.ci_low < min(frictions[1:]) and wide.ci_high > max(frictions[:-1])
+
+
+def test_the_covariance_marks_what_the_data_do_not_determine() -> None:
+    from pcnl_rig.analysis.fitting import _covariance
+
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=200)
+    # Columns of very different scale (N/mm² against mm), two of them the same direction, one no sample depends on.
+    jac = np.column_stack([1e3 * x, rng.normal(size=200), 1e-3 * x, np.zeros(200)])
+    cov = _covariance(jac, 0.25)
+    var = np.diag(cov)
+    assert np.isnan(var[0]) and np.isnan(var[2])  # only their combination is determined, neither alone
+    assert np.isfinite(var[1]) and var[1] > 0
+    assert var[3] == 0.0  # a nuisance left where it started, not a reason to call the rest undetermined
+    # A well-posed problem gets the textbook s² (JᵀJ)⁻¹, whatever the column scales.
+    well = np.column_stack([1e3 * x, rng.normal(size=200), 1e-3 * rng.normal(size=200)])
+    np.testing.assert_allclose(_covariance(well, 0.25), np.linalg.inv(well.T @ well) * 0.25, rtol=1e-6)
+
+
+def test_a_puncture_read_at_the_contact_gets_a_threshold_inside_the_noise() -> None:
+    # A gel-like run whose 0.5 N puncture sits in FT300-level noise (σ 0.5 N at 100 Hz): where the fit reads it as a
+    # puncture at the contact, the threshold it writes is inside the noise band, as its note says, with the loading
+    # curve's stiffness; the reading's own stiffness rests on no samples (it once wrote 1257 N/mm and 508 N).
+    gel = OkamuraParams(a1_n_per_mm=0.3, a2_n_per_mm2=0.0, puncture_force_n=0.5, cutting_force_n=0.5,
+                        friction_n_per_mm=0.017, damping_n_s_per_mm2=0.0, retract_friction_n_per_mm=0.03,
+                        retract_damping_n_s_per_mm2=0.0)
+    read_at_contact = 0
+    for seed in range(12):
+        trace = synthetic_trace(gel, 20.0, 40.0, contact_mm=5.0, noise_n=0.5, fs_hz=100.0, seed=seed)
+        fit = fit_okamura([trace])
+        if not fit.notes[0].startswith("no puncture found in any run: read as a puncture"):
+            continue
+        read_at_contact += 1
+        est = fit.estimates
+        assert not est["a1_n_per_mm"].fitted and not est["puncture_force_n"].fitted, seed
+        assert 0.0 <= est["puncture_force_n"].value < 0.5, (seed, est["puncture_force_n"])
+        assert fit.params.puncture_force_n == est["puncture_force_n"].value  # the set written is the one reported
+        cut = est["cutting_force_n"]
+        assert cut.fitted and cut.ci_low <= cut.value <= cut.ci_high, (seed, cut)
+    assert read_at_contact >= 6  # seeded: 9 of the 12
