@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import subprocess
 import sys
 import threading
@@ -192,6 +193,29 @@ def test_protective_stop_is_detected_reported_and_recovered(ur5: UR5, double: UR
     assert time.monotonic() - t0 > 4.0
     assert not ur5.protective_stopped and ur5.program_running
     assert ur5.insert(0.002, 0.01, 0.5).completed
+
+
+def test_a_waiter_never_sees_the_refusal_before_the_state_that_caused_it(ur5: UR5, double: URControllerDouble) -> None:
+    # The receive thread descheduled just after it decided to disarm (here: held in its own log call) while the
+    # waiting insert wakes on its 0.1 s poll.  The waiter must then see the protective stop with its state, not
+    # the refusal alone (it once raised the stop while protective_stopped still read False).
+    class _Hold(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            if "motion is refused" in record.getMessage():
+                time.sleep(0.3)  # fault injection: the receive thread runs late, nothing waits on this
+
+    hold = _Hold()
+    logger = logging.getLogger("pcnl_rig.drivers.ur.ur5")
+    logger.addHandler(hold)
+    try:
+        timer = threading.Timer(0.3, double.inject_protective_stop)
+        timer.start()
+        with pytest.raises(DeviceFault, match="protective"):
+            ur5.insert(0.05, 0.01, 0.5)
+        assert ur5.protective_stopped
+        timer.join()
+    finally:
+        logger.removeHandler(hold)
 
 
 class _GelStub:

@@ -251,10 +251,13 @@ class UR5:
         state = RobotState.fast(pkg.t_mono_ns, pkg.controller_time_s, Pose.fast(*pose), speed, q, qd, robot_mode,
                                 safety_mode, runtime_state, robot_bits, safety_bits, program_state,
                                 {"ack_seq": ack, "done_seq": done, "seq_readback": readback})
-        if self._armed and (state.runtime_state != RuntimeState.PLAYING or state.safety_mode not in _RUNNING_SAFETY
-                            or state.safety_status_bits & _SAFETY_STOP_BITS):
-            self._disarm(state)  # before the state is announced: whoever sees it also sees the refusal
         with self._cond:
+            # The refusal and its state under one lock: a waiter woken by its own timeout between the two once read
+            # the refusal with the state before it (a protective stop raised while protective_stopped read False).
+            if self._armed and (state.runtime_state != RuntimeState.PLAYING
+                                or state.safety_mode not in _RUNNING_SAFETY
+                                or state.safety_status_bits & _SAFETY_STOP_BITS):
+                self._disarm(state)  # before the state is announced: whoever sees it also sees the refusal
             self._latest = state
             self._cond.notify_all()
         for cb in list(self._subscribers):
