@@ -103,9 +103,13 @@ def test_every_valid_frame_survives_line_faults(faults: FT300Faults, kinds: set[
     assert got == want  # every undamaged frame, in order, nothing invented
     c = ft.counters
     assert c.frames == len(want) and c.samples == len(want)
-    damaged = sum(1 for f in every if not f.valid)
+    # Only the damaged frames before the last valid one are sure to have been judged: the parser has passed every
+    # byte of them.  One sent last waits in its buffer for the bytes that would complete it (the sensor froze), or
+    # is still unread when the driver closes (a run under load once missed one such frame's 15 bytes).
+    judged = every[:max(i for i, f in enumerate(every) if f.valid)]
+    damaged = sum(1 for f in judged if not f.valid)
     if "crc" in kinds:
-        assert c.crc_failures >= sum(1 for f in every if f.kind == "crc")
+        assert c.crc_failures >= sum(1 for f in judged if f.kind == "crc")
     if "crc" in kinds or "dropped_byte" in kinds:
         # A damaged frame's 15 or 16 bytes are skipped (a dropped header byte leaves no header to fail a CRC).
         assert c.bytes_skipped >= 15 * damaged and c.resyncs >= 1
