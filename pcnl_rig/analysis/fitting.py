@@ -438,7 +438,7 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
             estimates[name] = _fixed()
     estimates.update(_puncture(data, problem, p, cov, dof, notes) if punctured else _no_puncture(data, problem, p,
                                                                                                estimates))
-    params = OkamuraParams(**{k_: e.value for k_, e in estimates.items()})
+    params = _params_of(estimates)
     if punctured and len(data) > len(punctured):
         notes.append(f"{len(data) - len(punctured)} run(s) without a puncture used for the stiffness phase only")
     counts: dict[str, int] = {}
@@ -522,8 +522,12 @@ def _better_with_puncture_at_contact(loading: OkamuraFit, traces: Sequence[Needl
             "better than one loading curve); cutting force and friction are fitted from the contact on, the puncture "
             "threshold and depth are not determined by these runs")
     rest = tuple(n for n in early.notes if not n.startswith("one punctured run"))  # no puncture was seen
-    return replace(early, params=OkamuraParams(**{k: e.value for k, e in est.items()}), estimates=est,
-                   notes=(note, *rest))
+    return replace(early, params=_params_of(est), estimates=est, notes=(note, *rest))
+
+
+def _params_of(estimates: dict[str, Estimate]) -> OkamuraParams:
+    """The parameter set the estimates give (what is written to the fitted TOML)."""
+    return OkamuraParams(**{k: e.value for k, e in estimates.items()})
 
 
 def _undetermined(value: float) -> Estimate:
