@@ -75,7 +75,7 @@ class TrialComparison:
 
     @property
     def max_depth_mm(self) -> float:
-        """Deepest tip position below the detected contact."""
+        """Deepest tip position below the contact (a registered rig trial's: below the recorded surface)."""
         return float(self.trace.depth_mm[self.seg.insertion_end_index] - self.seg.contact_depth_mm)
 
     @property

@@ -82,7 +82,7 @@ class Segmentation:
 
     labels: np.ndarray  # dtype object, one Phase per sample
     contact_index: int
-    contact_depth_mm: float
+    contact_depth_mm: float  # the contact's depth (a registered rig trial's: its recorded surface)
     insertion_end_index: int  # deepest point of the insertion
     speed_mm_s: float  # median advance speed
     noise_n: float  # standard deviation of the force before motion
@@ -212,6 +212,9 @@ def segment(trace: NeedleTrace, options: SegmentOptions | None = None,
         if reached.size == 0:
             raise RigError(f"{trace.name}: the tip never reaches the surface (depth {opt.surface_depth_mm:g} mm)")
         contact = stroke_start + int(reached[0])
+        # The surface is where the tip was registered, not the first sample past it: a gap in the stream at the
+        # crossing (a busy host) would otherwise move the origin of every depth figure by the gap's travel.
+        contact_depth_mm = float(opt.surface_depth_mm)
     else:
         contact_thr = band.contact_threshold(opt.contact_threshold_n)
         found_contact = first_above(trace.force_n, band, contact_thr, stroke_start, end + 1)
@@ -219,12 +222,13 @@ def segment(trace: NeedleTrace, options: SegmentOptions | None = None,
             raise RigError(f"{trace.name}: the force never rises {contact_thr:.3g} N above its baseline during the "
                            "insertion: no tissue contact found")
         contact = found_contact
+        contact_depth_mm = float(trace.depth_mm[contact])
 
     dt_mm = speed / trace.sample_rate_hz  # travel per sample while advancing
     window = round(opt.puncture_window_mm / max(dt_mm, 1e-9))
     drop = band.puncture_drop(opt.puncture_drop_n)
     if punctures is not None:
-        return _label(trace, list(punctures), contact, end, speed, band, retracting, moving)
+        return _label(trace, list(punctures), contact, contact_depth_mm, end, speed, band, retracting, moving)
     found = [_refine_peak(p, trace, smooth_n) for p in
              find_punctures(f, trace.depth_mm, trace.t_s, contact, end + 1, drop, window)]
     # The force also falls when the arm decelerates at the end of the stroke; that is not a puncture.
@@ -239,10 +243,10 @@ def segment(trace: NeedleTrace, options: SegmentOptions | None = None,
             knee = None
         if knee is not None and (not punct or knee.depth_mm < punct[0].depth_mm - opt.puncture_window_mm):
             punct.insert(0, knee)
-    return _label(trace, punct, contact, end, speed, band, retracting, moving)
+    return _label(trace, punct, contact, contact_depth_mm, end, speed, band, retracting, moving)
 
 
-def _label(trace: NeedleTrace, punctures: list[PunctureEvent], contact: int, end: int,
+def _label(trace: NeedleTrace, punctures: list[PunctureEvent], contact: int, contact_depth_mm: float, end: int,
            speed: float, band: NoiseBand, retracting: np.ndarray, moving: np.ndarray) -> Segmentation:
     """Phase labels from the landmarks."""
     n = len(trace)
@@ -264,7 +268,7 @@ def _label(trace: NeedleTrace, punctures: list[PunctureEvent], contact: int, end
         inside = (np.arange(n) > retr_idx[0]) & (np.arange(n) < retr_idx[-1]) & ~moving
         labels[inside] = str(Phase.RETRACTION)
         labels[retr_idx[-1] + 1:] = str(Phase.WITHDRAWN)
-    return Segmentation(labels=labels, contact_index=contact, contact_depth_mm=float(trace.depth_mm[contact]),
+    return Segmentation(labels=labels, contact_index=contact, contact_depth_mm=contact_depth_mm,
                         insertion_end_index=end, speed_mm_s=speed, noise_n=band.sigma_n, baseline_n=band.baseline_n,
                         punctures=tuple(punctures), smooth_n=band.smooth_n,
                         smoothed_noise_n=band.smoothed_sigma_n)

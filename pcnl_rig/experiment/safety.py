@@ -48,6 +48,8 @@ class Trip:
     :param t_stop_ns: when the stop command was written (monotonic ns; the driver's own stamp when it gives one).
     :param depth_at_trip_mm: tip depth (latest robot state) when the trip happened.
     :param max_depth_after_mm: deepest tip depth seen after the trip (overshoot = this − depth_at_trip_mm).
+    :param state_age_ms: how old that latest robot state was at the trip (ms, from its sampling to ``t_sample_ns``):
+        a host that fell behind its stream knew the depth late, and the arm had moved on by this long.
     """
 
     monitor: str
@@ -59,6 +61,7 @@ class Trip:
     depth_at_trip_mm: float = float("nan")
     max_depth_after_mm: float = float("nan")
     stop_error: str = ""
+    state_age_ms: float = float("nan")
 
     @property
     def stop_latency_ms(self) -> float:
@@ -73,7 +76,7 @@ class Trip:
                 "t_sample_ns": self.t_sample_ns, "t_stop_ns": self.t_stop_ns,
                 "stop_latency_ms": self.stop_latency_ms, "depth_at_trip_mm": self.depth_at_trip_mm,
                 "max_depth_after_mm": self.max_depth_after_mm, "overshoot_mm": self.overshoot_mm,
-                "stop_error": self.stop_error}
+                "state_age_ms": self.state_age_ms, "stop_error": self.stop_error}
 
 
 class StopFlag(Protocol):
@@ -233,8 +236,9 @@ class SafetyMonitor:
             if not self._armed or self._trip is not None:
                 return
             depth = self._last_depth_mm
+            age_ms = (t_sample_ns - self._last_robot_ns) / 1e6 if self._last_robot_ns else float("nan")
             self._trip = Trip(monitor, value, limit, message, t_sample_ns, depth_at_trip_mm=depth,
-                              max_depth_after_mm=depth)
+                              max_depth_after_mm=depth, state_age_ms=age_ms)
         stop_error = ""
         t_stop: int | None = None
         try:

@@ -103,3 +103,15 @@ def test_a_burst_after_a_stall_is_spread_over_the_gap() -> None:
     uniform = np.arange(0, 1, 0.001)
     t_same, d_same = retime_bursts(uniform, 5.0 * uniform)
     assert np.array_equal(t_same, uniform) and np.array_equal(d_same, 5.0 * uniform)  # lab data is left alone
+
+
+def test_a_registered_trial_measures_depths_from_its_surface_even_across_a_gap() -> None:
+    # A rig trial registers the surface (3 mm here); a busy host once left no sample between 2 and 5.1 mm, and the
+    # first sample past the surface became the origin: a 30 mm insertion then read 27.9 mm deep.
+    tr = synthetic_trace(P, 5.0, 30.0, contact_mm=3.0, noise_n=0.01, seed=5)
+    keep = (tr.depth_mm <= 2.0) | (tr.depth_mm >= 5.1)
+    gap = NeedleTrace(tr.name, tr.t_s[keep], tr.depth_mm[keep], tr.velocity_mm_s[keep], tr.force_n[keep])
+    seg = segment(gap, SegmentOptions(surface_depth_mm=3.0))
+    assert seg.contact_depth_mm == 3.0
+    assert gap.depth_mm[seg.contact_index] >= 5.1  # the first sample past the surface, after the gap
+    assert gap.depth_mm[seg.insertion_end_index] - seg.contact_depth_mm == pytest.approx(27.0, abs=0.01)

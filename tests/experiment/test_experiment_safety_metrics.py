@@ -61,6 +61,19 @@ def test_force_trip_once_per_arming_and_rearm() -> None:
         assert arm.stops == 2
 
 
+def test_a_trip_records_how_old_its_depth_was() -> None:
+    # A host that fell behind its stream knows the depth late: the trip says by how much (on the host clock).
+    arm, trips = _Arm(), []
+    with _monitor(arm, trips) as m:
+        m.arm()
+        sampled = monotonic_ns()
+        m.on_robot_state(dataclasses.replace(_state(0.09), t_mono_ns=sampled))
+        m.on_force(12.0, sampled + 40_000_000)  # the force sample that trips, 40 ms after that robot state
+    assert trips[0].depth_at_trip_mm == pytest.approx(10.0)
+    assert trips[0].state_age_ms == pytest.approx(40.0)
+    assert trips[0].as_fields()["state_age_ms"] == pytest.approx(40.0)  # recorded with the trip
+
+
 @pytest.mark.parametrize(("state", "monitor"), [
     (_state(0.04), "depth"),
     (_state(0.09, safety_mode=3), "protective_stop"),

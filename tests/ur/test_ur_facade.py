@@ -86,6 +86,31 @@ def test_stop_latency_and_deceleration(ur5: UR5, double: URControllerDouble) -> 
     assert _speed(done) == 0.0 and not double.is_moving
 
 
+def test_a_stop_written_while_the_double_was_held_off_does_not_carry_the_arm_through_the_hold(
+        ur5: UR5, double: URControllerDouble) -> None:
+    # A busy test machine can hold the double off the CPU.  When it runs again it skips the missed cycles; a stop
+    # that arrived meanwhile is read in its first cycle, and its ramp starts from the arm's last state, so the arm
+    # is not first carried through the whole hold at full speed.
+    ur5.insert(0.15, 0.05, 1.0, wait=False)
+    assert _wait_until(lambda: ur5.latest_state is not None and _speed(ur5.latest_state) > 0.0499, 5)
+    release = threading.Event()
+    held = double.hold_off(release)
+    try:
+        assert held.wait(10)
+        with double.arm.lock:
+            at_hold = double.arm.pos.copy()
+        ur5.stop(decel_m_s2=2.0)
+        assert _wait_until(lambda: double.arm.input_ints[ur5.layout.register_base] == cp.CMD_STOP, 10)
+        time.sleep(0.3)  # the hold itself (the fault's length, not a wait for anything): 15 mm at full speed
+    finally:
+        release.set()
+    ur5.wait_motion_done(5)
+    travelled_mm = float(np.linalg.norm(double.arm.pos - at_hold)) * 1e3
+    # From the hold's start: at most a couple of cycles at 50 mm/s, then 0.625 mm of ramp at 2 m/s².
+    assert travelled_mm < 1.0, travelled_mm
+    assert double.overruns >= 0.3 * 500 * 0.9  # the packages of the hold were skipped, not sent late
+
+
 def test_stop_from_a_state_callback_ends_a_waiting_insert(ur5: UR5) -> None:
     # As a safety monitor does: stop() on the receive thread, from a state callback, while the main thread waits.
     start = ur5.latest_state

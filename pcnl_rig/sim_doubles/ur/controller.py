@@ -147,6 +147,7 @@ class URControllerDouble:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="ur-double-control", daemon=True)
         self._stall_until_cycle = -1
+        self._hold: tuple[threading.Event, threading.Event] | None = None
         self._pending_drop = threading.Event()
         self._pending_pstop = threading.Event()
         self._pending_estop = threading.Event()
@@ -278,6 +279,15 @@ class URControllerDouble:
         """Send no data packages for ``seconds`` (connections stay open)."""
         self._stall_until_cycle = self.cycles + int(seconds * self.frequency_hz)
 
+    def hold_off(self, release: threading.Event) -> threading.Event:
+        """Hold the control loop off the CPU until ``release`` is set, as a busy test machine does to the double.
+
+        Returns an event set once the loop is held (between two cycles).  The sockets keep serving meanwhile.
+        """
+        held = threading.Event()
+        self._hold = (held, release)
+        return held
+
     def set_remote_control(self, remote: bool) -> None:
         """Switch the pendant between remote (True) and local (False) control."""
         self._remote = remote
@@ -326,6 +336,10 @@ class URControllerDouble:
         cycle = 0
         self._started.set()
         while not self._stop.is_set():
+            if self._hold is not None:
+                (held, release), self._hold = self._hold, None
+                held.set()
+                release.wait()
             deadline = start + int(cycle * period)
             now = monotonic_ns()
             if deadline > now:
