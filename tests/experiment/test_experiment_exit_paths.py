@@ -56,8 +56,9 @@ def _file_size_limit() -> Iterator[Callable[[int], None]]:
 def test_disk_full_mid_insertion_stops_the_arm_within_one_sample_period(
         tmp_path: Path, make_protocol: Callable[..., Protocol]) -> None:
     def slow(d: dict[str, Any]) -> None:
-        d["insertion"].update(speed_mm_s=5.0)  # 40 mm at 5 mm/s: 8 s of insertion, many flushes of the file
-        d["series"].update(depths_mm=[40.0, 20.0])
+        # 40 mm at 5 mm/s: 8 s of insertion, many flushes of the file (the series' speeds are the trials' speeds;
+        # the insertion's speed_mm_s alone left these at 40 mm/s, one second of insertion)
+        d["series"].update(speeds_mm_s=[5.0], depths_mm=[40.0, 20.0])
 
     protocol = make_protocol(slow)
     scene = GelScene.from_sites([s.surface for s in protocol.sites])
@@ -93,9 +94,11 @@ def test_disk_full_mid_insertion_stops_the_arm_within_one_sample_period(
           f"(robot state {trip.state_age_ms:.1f} ms old), overshoot {trip.overshoot_mm:.2f} mm")
     assert trip.stop_latency_ms < SAMPLE_PERIOD_MS, trip.stop_latency_ms
     assert 3.0 < trip.depth_at_trip_mm < 35.0  # mid-insertion, far short of the 40 mm target
+    assert first.trial.speed_mm_s == 5.0
     # The overshoot is counted from the latest robot state the rig had; on a busy machine that state can be old
-    # (4.9 mm once, at 5 mm/s), and the arm went on for that long before anything could stop it.
-    known_late_mm = 5.0 * max(trip.state_age_ms, 0.0) / 1e3
+    # (4.9 mm once at 40 mm/s: the process held off the CPU for ~0.1 s while the arm went on), and the arm went on
+    # for that long before anything could stop it.
+    known_late_mm = first.trial.speed_mm_s * max(trip.state_age_ms, 0.0) / 1e3
     assert trip.overshoot_mm < 2.0 + known_late_mm, (trip, sim_overruns)
     # The protocol's rule after a trip in insert: pull out; then the series stops (the disk is still full).
     assert first.retracted and "out of the gel" in first.needle_left
