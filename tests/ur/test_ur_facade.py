@@ -106,6 +106,7 @@ def test_a_stop_written_while_the_double_was_held_off_does_not_carry_the_arm_thr
         release.set()
     ur5.wait_motion_done(5)
     travelled_mm = float(np.linalg.norm(double.arm.pos - at_hold)) * 1e3
+    print(f"held off 0.3 s: {travelled_mm:.3f} mm from the hold's start to rest ({double.overruns} cycles skipped)")
     # From the hold's start: at most a couple of cycles at 50 mm/s, then 0.625 mm of ramp at 2 m/s².
     assert travelled_mm < 1.0, travelled_mm
     assert double.overruns >= 0.3 * 500 * 0.9  # the packages of the hold were skipped, not sent late
