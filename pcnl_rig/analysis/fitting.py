@@ -367,7 +367,10 @@ def _widen_by_jackknife(fit: OkamuraFit, traces: Sequence[NeedleTrace], options:
 
 
 def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
-         segmentations: Sequence[Segmentation] | None, lead_mm: float) -> OkamuraFit:
+         segmentations: Sequence[Segmentation] | None, lead_mm: float, *, loading_seen: bool = True) -> OkamuraFit:
+    """The joint fit.  ``loading_seen=False`` (a puncture read at the contact): the loading curve rests on the one or
+    two samples before that puncture, so the stiffness and the contact depths are held where the fit put them when
+    the intervals are computed (the reading places the puncture at the contact; it does not measure either)."""
     if not traces:
         raise RigError("fit: no runs given")
     segs = list(segmentations) if segmentations is not None else [segment(t, options) for t in traces]
@@ -417,6 +420,12 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
     if n <= m:
         raise RigError(f"fit: {n} samples for {m} parameters; need more data")
     s2 = float(np.dot(r, r)) / (n - m)
+    if not loading_seen:
+        # Free, a1 and a2 trade against the contact depth on those samples, and the contact depth against the cutting
+        # force in the advance (F = cutting + friction · (depth − contact)): that chain left a gel fit's cutting
+        # force without an interval, or with 0–13.6 N for 0.48 N.
+        jac[:, [problem.idx["a1_n_per_mm"], problem.idx["a2_n_per_mm2"]]] = 0.0
+        jac[:, problem.n_shared:problem.n_shared + problem.n_runs] = 0.0
     cov = _covariance(jac, s2)
     n_eff = float(sum((b.weight * rms_val) ** 2 * b.depth.size for b in problem.blocks
                       for st, rms_val in rms.items() if st == b.stage))
@@ -503,7 +512,7 @@ def _better_with_puncture_at_contact(loading: OkamuraFit, traces: Sequence[Needl
     determined."""
     at_contact = [_puncture_at_contact(t, sg) for t, sg in zip(traces, segs, strict=True)]
     try:
-        early = _fit(traces, options, at_contact, lead_mm)
+        early = _fit(traces, options, at_contact, lead_mm, loading_seen=False)
     except RigError:
         return loading
     if _sum_squares(early) >= _sum_squares(loading):

@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from analysis_helpers import model_trace
 
 from pcnl_rig.analysis.compare import compare_trace
+from pcnl_rig.analysis.csv_import import import_csv
 from pcnl_rig.analysis.fitting import fit_okamura
 from pcnl_rig.analysis.okamura import OkamuraParams
 from pcnl_rig.analysis.params_map import from_model_params, to_model_params
+from pcnl_rig.analysis.phases import SegmentOptions
 from pcnl_rig.analysis.predict import OkamuraPredictor
 from pcnl_rig.analysis.synthetic import synthetic_trace
+from pcnl_rig.analysis.trace import trace_from_run
 from pcnl_rig.model import preset
 
 # Okamura et al. 2004's bovine-liver values (N, mm, s), with velocity terms so that several speeds identify them.
@@ -20,6 +25,8 @@ TRUTH = OkamuraParams(a1_n_per_mm=0.048, a2_n_per_mm2=0.0061, puncture_force_n=2
                       retract_damping_n_s_per_mm2=0.001)
 FITTED = ("a1_n_per_mm", "a2_n_per_mm2", "puncture_force_n", "cutting_force_n", "friction_n_per_mm",
           "damping_n_s_per_mm2", "retract_friction_n_per_mm", "retract_damping_n_s_per_mm2")
+
+DATA = Path(__file__).parent / "data"
 
 
 def _series(seed: int, fs_hz: float = 500.0) -> list:
@@ -142,3 +149,20 @@ def test_a_puncture_read_at_the_contact_gets_a_threshold_inside_the_noise() -> N
         cut = est["cutting_force_n"]
         assert cut.fitted and cut.ci_low <= cut.value <= cut.ci_high, (seed, cut)
     assert read_at_contact >= 6  # seeded: 9 of the 12
+
+
+def test_a_puncture_read_at_the_contact_keeps_the_cutting_forces_interval() -> None:
+    # The /needle samples (t, depth, force) of a simulated-rig gel trial from a loaded run, where the fit reads the
+    # puncture at the contact.  That reading's loading curve rests on the samples before the puncture: left free in
+    # the intervals, a1 and a2 traded against the contact depth and the contact depth against the cutting force, and
+    # the cutting force (0.475 N, fitted from 199 samples of advance) got no interval at all.
+    run = import_csv(DATA / "gel-rig-trial-loaded.csv.gz")
+    trace = trace_from_run(run)
+    # As `fit` segments a rig trial: registered at the surface, at the protocol speed, inside the insert phase.
+    options = SegmentOptions(puncture_drop_n=5.0, surface_depth_mm=0.0, speed_mm_s=20.0,
+                             stroke_window_s=(2.474413829, 5.007031436))
+    fit = fit_okamura([trace], options)
+    assert fit.notes[0].startswith("no puncture found in any run: read as a puncture"), fit.notes
+    cut = fit.estimates["cutting_force_n"]
+    assert cut.fitted and 0.15 <= cut.value <= 1.3, cut
+    assert cut.ci_low <= cut.value <= cut.ci_high and cut.ci_high - cut.ci_low < 0.5, cut
