@@ -423,7 +423,7 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
     if not loading_seen:
         # Free, a1 and a2 trade against the contact depth on those samples, and the contact depth against the cutting
         # force in the advance (F = cutting + friction · (depth − contact)): that chain left a gel fit's cutting
-        # force without an interval, or with 0–13.6 N for 0.48 N.
+        # force without an interval (NaN for 0.475 N on tests/analysis/data/gel-rig-trial-loaded.csv.gz).
         jac[:, [problem.idx["a1_n_per_mm"], problem.idx["a2_n_per_mm2"]]] = 0.0
         jac[:, problem.n_shared:problem.n_shared + problem.n_runs] = 0.0
     cov = _covariance(jac, s2)

@@ -115,6 +115,7 @@ class SafetyMonitor:
         self._last_force_ns = 0
         self._last_robot_ns = 0
         self._last_depth_mm = float("nan")
+        self._last_depth_ns = 0  # when the state of that depth was sampled (not moved on by arm(), unlike the above)
         self._watch_stop = threading.Event()
         self._watchdog: threading.Thread | None = None
         self._interrupt: StopFlag | None = None
@@ -198,6 +199,7 @@ class SafetyMonitor:
         self._last_robot_ns = t
         depth = self._depth_of(state)
         self._last_depth_mm = depth
+        self._last_depth_ns = t
         trip = self._trip
         if trip is not None and not depth <= trip.max_depth_after_mm:
             with self._lock:
@@ -236,7 +238,7 @@ class SafetyMonitor:
             if not self._armed or self._trip is not None:
                 return
             depth = self._last_depth_mm
-            age_ms = (t_sample_ns - self._last_robot_ns) / 1e6 if self._last_robot_ns else float("nan")
+            age_ms = (t_sample_ns - self._last_depth_ns) / 1e6 if self._last_depth_ns else float("nan")
             self._trip = Trip(monitor, value, limit, message, t_sample_ns, depth_at_trip_mm=depth,
                               max_depth_after_mm=depth, state_age_ms=age_ms)
         stop_error = ""

@@ -74,6 +74,19 @@ def test_a_trip_records_how_old_its_depth_was() -> None:
     assert trips[0].as_fields()["state_age_ms"] == pytest.approx(40.0)  # recorded with the trip
 
 
+def test_a_trip_right_after_arming_counts_its_depths_age_from_the_state() -> None:
+    # Arming restarts the streams' staleness clocks (a grace for the next trial), but not the age of the depth the
+    # rig knows: a state sampled 100 ms before the arming is 100 ms old at a trip that follows it at once.
+    arm, trips = _Arm(), []
+    with _monitor(arm, trips) as m:
+        sampled = monotonic_ns() - 100_000_000
+        m.on_robot_state(dataclasses.replace(_state(0.09), t_mono_ns=sampled))
+        m.arm()
+        m.on_force(12.0, monotonic_ns())
+    assert trips[0].monitor == "force" and trips[0].depth_at_trip_mm == pytest.approx(10.0)
+    assert trips[0].state_age_ms >= 100.0, trips[0]
+
+
 @pytest.mark.parametrize(("state", "monitor"), [
     (_state(0.04), "depth"),
     (_state(0.09, safety_mode=3), "protective_stop"),
