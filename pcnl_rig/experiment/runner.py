@@ -288,9 +288,10 @@ class Runner:
         self.steps.move(phase, rec, trial)
 
     def _check_trip(self) -> None:
-        if self.monitor.tripped.is_set():
-            trip = self.monitor.trip
-            assert trip is not None  # tripped is set only once the trip is recorded
+        # A trip still being handled counts: its stop can end a move before "tripped" is set, and the arm at rest
+        # short of its target would otherwise read as a device fault (seen under load for a protective stop).
+        trip = self.monitor.settled_trip()
+        if trip is not None:
             raise SafetyTrip(trip.message, monitor=trip.monitor, value=trip.value, limit=trip.limit)
 
     def _check_interrupt(self) -> None:

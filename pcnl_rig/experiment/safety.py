@@ -23,6 +23,8 @@ log = logging.getLogger(__name__)
 
 #: How often the watchdog looks at the streams' ages and the Ctrl-C flag (s): well below the stale limits.
 WATCHDOG_PERIOD_S = 0.004
+#: Bound on waiting for a fired trip's handling (its stop and listeners) to finish.
+TRIP_SETTLE_S = 5.0
 #: RTDE runtime_state of a running program; anything else means the control program no longer moves the arm.
 RUNTIME_PLAYING = 2
 
@@ -180,6 +182,18 @@ class SafetyMonitor:
     def trip(self) -> Trip | None:
         with self._lock:
             return self._trip
+
+    def settled_trip(self, timeout_s: float = TRIP_SETTLE_S) -> Trip | None:
+        """This arming's trip once it is handled (stop written, listeners run); None if none has fired.
+
+        A trip is claimed before its stop is written, on whichever thread fired it, and that stop can bring the arm
+        to rest before the handling ends: a waiter that sees the arm at rest may get here first.  It waits for the
+        handling, bounded by ``timeout_s`` (a hung listener must not hang the run: the trip is returned as it stands).
+        """
+        if self.trip is None:
+            return None
+        self.tripped.wait(timeout_s)
+        return self.trip
 
     @property
     def last_depth_mm(self) -> float:

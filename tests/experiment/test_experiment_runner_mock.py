@@ -6,6 +6,7 @@ The same behaviours are shown end to end over the real doubles in test_experimen
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -133,9 +134,22 @@ def test_force_stream_stall_trips(rig: tuple[Rig, MockRobot, MockSensor], tmp_pa
     assert load_run(first.path).status == "fail"
 
 
+@pytest.mark.parametrize("listener_s", [0.0, 0.3])
 def test_protective_stop_trips_and_never_retracts(rig: tuple[Rig, MockRobot, MockSensor], tmp_path: Path,
-                                                  make_protocol: Callable[..., Protocol]) -> None:
+                                                  make_protocol: Callable[..., Protocol],
+                                                  monkeypatch: pytest.MonkeyPatch, listener_s: float) -> None:
+    # listener_s: the trip's handling held up after its stop was written, as a busy machine once did; the stop
+    # brings the mock arm to rest within a tick, and the runner must still report the trip, not "the arm stopped
+    # short of its target".
     r, robot, _ = rig
+    if listener_s:
+        record = Runner._on_trip
+
+        def slow(self: Runner, trip: Any) -> None:
+            time.sleep(listener_s)  # the hold itself (the fault's length), not a wait for anything
+            record(self, trip)
+
+        monkeypatch.setattr(Runner, "_on_trip", slow)
     _watch(robot, lambda: _tip_z(robot) < 0.095, lambda: setattr(robot, "safety_mode", 3))
     result = _runner(r, make_protocol(), tmp_path / "s").run()
     first = result.trials[0]

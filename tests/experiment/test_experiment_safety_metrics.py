@@ -135,6 +135,32 @@ def test_tripped_is_set_only_after_the_trip_is_recorded_and_listeners_ran() -> N
     assert arm.stops == 1
 
 
+def test_a_trip_still_being_handled_is_waited_for_not_missed() -> None:
+    # The stop is written before the listeners run, so a waiter can see the arm at rest while "tripped" is not yet
+    # set: asking for the trip then must wait for the handling, not answer "no trip".
+    arm = _Arm()
+    entered, release = threading.Event(), threading.Event()
+    seen: list[Trip] = []
+
+    def slow_listener(trip: Trip) -> None:
+        entered.set()
+        release.wait(30.0)
+        seen.append(trip)
+
+    m = SafetyMonitor(LIMITS, arm.stop, lambda s: 0.0, on_trip=slow_listener)
+    with m:
+        m.arm()
+        assert m.settled_trip() is None  # nothing fired
+        firing = threading.Thread(target=m.on_force, args=(50.0, monotonic_ns()), daemon=True)
+        firing.start()
+        assert entered.wait(10.0) and arm.stops == 1 and not m.tripped.is_set()
+        threading.Timer(0.3, release.set).start()  # the listener's hold (the fault's length)
+        trip = m.settled_trip(timeout_s=30.0)
+        assert trip is not None and trip.monitor == "force"
+        assert seen and m.tripped.is_set()  # returned once the handling was done
+        firing.join(10.0)
+
+
 def test_tripped_is_set_even_when_a_listener_raises() -> None:
     arm = _Arm()
 
