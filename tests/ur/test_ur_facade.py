@@ -112,6 +112,38 @@ def test_a_stop_written_while_the_double_was_held_off_does_not_carry_the_arm_thr
     assert double.overruns >= 0.3 * 500 * 0.9  # the packages of the hold were skipped, not sent late
 
 
+def test_a_move_written_while_the_double_was_held_off_starts_when_it_runs_again_not_during_the_hold(
+        ur5: UR5, double: URControllerDouble) -> None:
+    # The converse of the stop above, from a loaded run: the arm at rest, the double held off, the move written
+    # meanwhile.  The arm cannot have moved before the move arrived, so its first moving state shows at most a
+    # cycle of motion; started from the last state before the hold, it showed a 0.3 s hold's worth (~14 mm here).
+    start = ur5.latest_state
+    assert start is not None and _speed(start) == 0.0
+    states: list[RobotState] = []
+    ur5.subscribe(states.append)
+    release = threading.Event()
+    held = double.hold_off(release)
+    try:
+        assert held.wait(10)
+        ur5.insert(0.15, 0.05, 1.0, wait=False)
+        assert _wait_until(lambda: double.arm.input_ints[ur5.layout.register_base] == cp.CMD_INSERT, 10)
+        time.sleep(0.3)  # the hold itself (the fault's length, not a wait for anything)
+    finally:
+        release.set()
+    assert _wait_until(lambda: ur5.latest_state is not None and _speed(ur5.latest_state) > 0.0499, 10)
+    ur5.stop(decel_m_s2=2.0)
+    ur5.wait_motion_done(5)
+    axis, p0 = start.tcp_pose.tool_z(), start.tcp_pose.position
+    first = next(s for s in list(states) if _speed(s) > 0.0)
+    first_mm = float((first.tcp_pose.position - p0) @ axis) * 1e3
+    print(f"held off 0.3 s with a move written: first moving state {first_mm:.4f} mm in, "
+          f"{1e3 * _speed(first):.2f} mm/s ({double.overruns} cycles skipped)")
+    # One 2 ms cycle at 1 m/s² is 2 µm and 2 mm/s; a few cycles if the machine held the double again just then.
+    assert first_mm < 0.1, first_mm
+    assert _speed(first) < 0.02, _speed(first)
+    assert double.overruns >= 0.3 * 500 * 0.9
+
+
 def test_stop_from_a_state_callback_ends_a_waiting_insert(ur5: UR5) -> None:
     # As a safety monitor does: stop() on the receive thread, from a state callback, while the main thread waits.
     start = ur5.latest_state

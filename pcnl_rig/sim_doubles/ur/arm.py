@@ -52,10 +52,12 @@ class SimArm:
     :param tcp_offset: flange → TCP, as in the controller installation.
     :param protective_stop_force_n: contact force that triggers a protective stop.
     :param powered: start powered with brakes released (RUNNING) rather than POWER_OFF.
+    :param period_s: the control cycle (controller time between two steps when none is skipped).
     """
 
     def __init__(self, world: MotionWorld | None, initial_pose: Pose, tcp_offset: tuple[float, ...],
-                 protective_stop_force_n: float = 150.0, powered: bool = True) -> None:
+                 protective_stop_force_n: float = 150.0, powered: bool = True, period_s: float = 0.008) -> None:
+        self.period_s = period_s
         self.lock = threading.RLock()
         self.world: MotionWorld = world if world is not None else FreeSpace()
         self.kin = UR5Kinematics(tcp_offset)
@@ -234,9 +236,14 @@ class SimArm:
         return self._start(ServoJ(self.kin, self.q, q, t))
 
     def _start(self, seg: Segment) -> Segment:
-        # From the state last sampled: the first sample of the new motion is this cycle's.
+        # From the state last sampled, and at most one cycle before this one: the first sample of the new motion is
+        # this cycle's.  After skipped cycles (the double held off the CPU) the last state is older than that, but
+        # the command that starts the motion was read in this cycle and may have arrived during the skip: started
+        # from the last state, the motion would be sampled a whole skip in, and the states would show the arm moving
+        # before it was commanded (a 128 ms hold once carried a 160 mm/s insertion 15 mm in one cycle, through the
+        # gel surface).  Segments already running when cycles are skipped go on through the skip, as an arm does.
         self.segment = seg
-        self.seg_t0 = self.state_t
+        self.seg_t0 = max(self.state_t, self.t - self.period_s)
         return seg
 
     # --- program control ---------------------------------------------------------------------------------------

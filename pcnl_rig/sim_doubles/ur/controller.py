@@ -122,7 +122,7 @@ class URControllerDouble:
         self.faults = faults or URFaults()
         self.host = host
         self.version = E_SERIES_VERSION if frequency_hz == 500.0 else CB3_VERSION
-        self.arm = SimArm(world, initial_pose, tcp_offset, protective_stop_force_n, powered)
+        self.arm = SimArm(world, initial_pose, tcp_offset, protective_stop_force_n, powered, 1.0 / self.frequency_hz)
         self._rng = random.Random(seed)
         self._remote = self.faults.remote_control
         self._drift = clock_drift_ppm * 1e-6
