@@ -93,6 +93,9 @@ def moving_average(x: np.ndarray, n: int) -> np.ndarray:
     """
     x = np.asarray(x, dtype=float)
     ok = np.isfinite(x)
+    # Never wider than the samples: np.convolve's "same" is as long as the longer input, so a window wider than a
+    # short stroke (an insertion tripped in its first 0.15 s, its depth steps tiny) came back as the window's length.
+    n = min(n, x.size)
     if n <= 1:
         return np.where(ok, x, np.nan)
     kernel = np.ones(n)

@@ -13,11 +13,13 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from pcnl_rig.errors import DeviceFault, RigTimeoutError, SafetyTrip
 from pcnl_rig.experiment.after_trip import decide_retraction, needle_left, needle_out, series_goes_on
 from pcnl_rig.experiment.contact_check import check_contact
 from pcnl_rig.experiment.interrupt import Interrupted
-from pcnl_rig.experiment.metrics import insertion_metrics
+from pcnl_rig.experiment.metrics import TrialMetrics, insertion_metrics
 from pcnl_rig.experiment.plan import Phase, Trial, move_duration_s, site_pose, tip_depth_mm
 from pcnl_rig.experiment.results import TrialResult
 from pcnl_rig.experiment.status import Status
@@ -49,6 +51,21 @@ def _quietly(rec: Recorder, write: Callable[[Recorder], None]) -> None:
         write(rec)
     except RecordingError as err:
         log.debug("not recorded (%s)", err)
+
+
+def _figures_of_a_tripped_insertion(trial: Trial, samples: np.ndarray) -> TrialMetrics:
+    """The run summary's figures of an insertion a trip ended, or none if they cannot be computed.
+
+    They are for the record; the trip's handling (the pull-out, the reason, the series' rule) must go on whatever
+    the samples are: once a short stroke's samples raised here, and the trial recorded the ValueError as its reason
+    instead of the trip, without the retraction the protocol asked for.
+    """
+    try:
+        return insertion_metrics(samples[:, 0], samples[:, 1], trial.depth_mm)
+    except Exception:
+        log.exception("%s: the figures of the tripped insertion could not be computed (%d samples); the trip is "
+                      "handled without them", trial.label, samples.shape[0])
+        return TrialMetrics()
 
 
 class TrialSteps:
@@ -214,7 +231,7 @@ class TrialSteps:
                                         **trip.as_fields()))
         samples = r.fusion.take_insertion()
         if phase == "insert" and samples.shape[0] > 1:
-            result.metrics = insertion_metrics(samples[:, 0], samples[:, 1], trial.depth_mm)
+            result.metrics = _figures_of_a_tripped_insertion(trial, samples)
         decision = decide_retraction(r.plan.protocol.after_trip, trip, phase)
         retracted = False
         if needle_out(r.fusion.depth_mm):

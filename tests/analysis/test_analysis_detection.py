@@ -80,3 +80,29 @@ def test_the_moving_average_leaves_a_missing_sample_out_of_its_neighbours() -> N
     assert out[1] == pytest.approx(1.5) and out[3] == pytest.approx(4.5)  # means of the finite neighbours
     assert out[4] == pytest.approx(5.0) and out[5] == pytest.approx(5.5)  # untouched by the gap; edge: 2 samples
     np.testing.assert_array_equal(moving_average(x, 1)[[0, 1, 3]], x[[0, 1, 3]])
+
+
+def test_a_window_wider_than_the_samples_averages_what_there_is() -> None:
+    from pcnl_rig.analysis.detection import moving_average
+
+    x = np.array([1.0, 2.0, 3.0, 6.0])
+    out = moving_average(x, 999)
+    assert out.shape == x.shape
+    # Clamped to the four samples: as any even window, two samples back and one ahead, the edges what there is.
+    np.testing.assert_allclose(out, [1.5, 2.0, 3.0, 11.0 / 3.0])
+    np.testing.assert_allclose(out, moving_average(x, 4))
+
+
+def test_the_run_summary_of_an_insertion_tripped_in_its_first_samples() -> None:
+    # From a loaded test run: the stream went stale 0.15 s into the insert, with the tip hardly moving; the depth
+    # steps of 1.5 µm gave a 999-sample smoothing window for 14 samples, and the run summary raised ValueError in
+    # the trip's handling, which then recorded that instead of the trip.
+    from pcnl_rig.experiment.metrics import insertion_metrics
+
+    d = np.array([-4.852, -4.678, -4.677, -4.675, -4.674, -4.672, -4.671, -4.669, -4.668, -4.666, -4.665, -4.664,
+                  -4.664, -4.664])
+    f = np.array([-0.314, 0.416, 0.256, 0.296, -0.744, 0.556, -0.114, -0.834, -1.044, 0.056, -0.414, -1.464,
+                  -0.714, -0.064])
+    m = insertion_metrics(d, f, 40.0)
+    assert m.samples == 14 and m.max_depth_mm == pytest.approx(-4.664)
+    assert not m.touched and m.puncture_depths_mm == ()

@@ -105,6 +105,28 @@ def test_force_trip_stops_at_once_fails_trial_and_stops_series(rig: tuple[Rig, M
     assert "force" in str(run.metadata["run_stop"]["reason"])
 
 
+def test_a_trip_is_handled_and_recorded_even_when_its_figures_cannot_be_computed(
+        rig: tuple[Rig, MockRobot, MockSensor], tmp_path: Path, make_protocol: Callable[..., Protocol],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # The run summary once raised on a stroke tripped in its first samples (a smoothing window wider than them), and
+    # the trial recorded that ValueError instead of the trip, without the retraction: the figures are for the
+    # record, the trip's handling must not depend on them.
+    from pcnl_rig.experiment import trial_steps
+
+    def broken(*_args: object) -> object:
+        raise ValueError("operands could not be broadcast together")
+
+    monkeypatch.setattr(trial_steps, "insertion_metrics", broken)
+    r, _, _ = rig
+    protocol = make_protocol(lambda d: (d["limits"].update(max_force_n=2.4), d["series"].update(depths_mm=[20.0])))
+    result = _runner(r, protocol, tmp_path / "s").run()
+    first = result.trials[0]
+    assert first.status == "fail" and first.trip is not None and first.trip.monitor == "force", first.reason
+    assert first.retracted and "out of the gel" in first.needle_left
+    run = load_run(first.path)
+    assert "safety trip (force)" in str(run.metadata["run_stop"]["reason"])
+
+
 def test_force_trip_continue_goes_on_with_fresh_site(rig: tuple[Rig, MockRobot, MockSensor], tmp_path: Path,
                                                       make_protocol: Callable[..., Protocol]) -> None:
     r, _, _ = rig

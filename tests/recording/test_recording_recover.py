@@ -185,7 +185,9 @@ def test_a_failed_write_is_announced_at_once_and_only_after_it_is_in_place(tmp_p
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     seen = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert seen["failed"] is True and ("File too large" in seen["error"] or "I/O error" in seen["error"])
+    # The cause named: the OS's own words (a Python write) or the recorder's reading of the file (the MCAP writer
+    # says only "I/O error …", or under load "attempted another write after a write method failed").
+    assert seen["failed"] is True and ("File too large" in seen["error"] or "file-size limit" in seen["error"]), seen
     assert seen["check_raised"] is True  # the failure is in place before any listener hears of it …
     assert seen["failed_set_before_listener_returned"] is False  # … and `failed` is set only after they ran
     assert seen["thread"].startswith("recorder:") and seen["late"] == [1, 2] and seen["close_raised"] is True
