@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections import deque
 
 import numpy as np
@@ -17,13 +18,25 @@ import numpy as np
 from pcnl_rig.experiment.safety import SafetyMonitor
 from pcnl_rig.recording.recorder import Recorder
 from pcnl_rig.records import RobotState, Wrench, WrenchSample
+from pcnl_rig.timebase import monotonic_ns
 
 #: Longest a robot state's depth is carried forward (or back) to a force sample's time (s): a little over two cycles
 #: of a CB3 (8 ms), so that the carried depth is off by at most speed × 20 ms (0.4 mm at 20 mm/s) when the arm
 #: changes speed in between, while ordinary jitter between the two streams leaves no stairs.
 MAX_DEPTH_EXTRAPOLATION_S = 0.02
+#: Longest a force sample ahead of the newest robot state by more than :data:`MAX_DEPTH_EXTRAPOLATION_S` waits for
+#: a state at or after its own time before it is paired with a carried depth (s, its age on the host clock): the
+#: robot stream has a hole (the controller skipped packages, or its reader was held off the CPU), and carried depths
+#: would stand still across it and then jump.
+MAX_PAIRING_WAIT_S = 0.5
 #: Robot states kept to place a late force sample: ~0.5 s at 500 Hz (a force burst after a stall reaches that far).
 DEPTH_HISTORY = 256
+#: Longest the runner waits, after a move, for the force samples measured up to its end (s): they arrive late in a
+#: burst when the sensor's reader was held off the CPU (once the last 85 ms of a stroke, 3.4 mm at 40 mm/s); a
+#: stream that stays silent longer than this is the stale-force monitor's to report.
+FORCE_CATCH_UP_S = 1.0
+#: How often that wait looks at the safety monitor (s).
+TRIP_POLL_S = 0.02
 
 
 class StreamFusion:
@@ -48,10 +61,19 @@ class StreamFusion:
         self._depths: deque[tuple[int, float, float]] = deque(maxlen=DEPTH_HISTORY)
         self._depths_lock = threading.Lock()
         self.force_count = 0
+        #: Time of the newest force sample fused (host monotonic ns; −1 before the first).
+        self.last_force_t_ns = -1
+        self._force_arrived = threading.Condition()
+        # Force samples (time, axial force) waiting for the robot state that places them, oldest first; pairing and
+        # recording happen under the lock, in the samples' order, from whichever reader thread finds them ready.
+        self._unpaired: deque[tuple[int, float]] = deque()
+        self._pairing_lock = threading.Lock()
         self._zero_buffer: list[Wrench] | None = None
         self._zero_target = 0
         self.zero_done = threading.Event()
         self._insert: list[tuple[float, float]] | None = None
+        #: Deepest tip depth of the robot states since :meth:`collect_insertion` (mm; −inf before any).
+        self.insertion_deepest_mm = -math.inf
 
     # ------------------------------------------------------------ reader threads
     def on_state(self, state: RobotState) -> None:
@@ -61,9 +83,14 @@ class StreamFusion:
         self.velocity_mm_s = -1000.0 * float(state.tcp_speed[2])  # along the insertion axis (−z)
         with self._depths_lock:
             self._depths.append((state.t_mono_ns, self.depth_mm, self.velocity_mm_s))
+        if self._insert is not None and self.depth_mm > self.insertion_deepest_mm:
+            self.insertion_deepest_mm = self.depth_mm
         rec = self.recorder
         if rec is not None:
             rec.record_robot_state(state)
+        if self._unpaired:
+            with self._pairing_lock:
+                self._pair_ready(state.t_mono_ns + int(MAX_DEPTH_EXTRAPOLATION_S * 1e9))
 
     def on_wrench(self, sample: WrenchSample) -> None:
         zeroed = sample.wrench - self.offset
@@ -76,14 +103,55 @@ class StreamFusion:
             buf.append(sample.wrench)
             if len(buf) >= self._zero_target:
                 self.zero_done.set()
-        depth = self.depth_at(sample.t_mono_ns)
-        ins = self._insert
-        if ins is not None:
-            ins.append((depth, axial))
         rec = self.recorder
         if rec is not None:
             rec.record_wrench(sample, zeroed)
-            rec.record_needle(sample.t_mono_ns, depth, self.velocity_mm_s, axial)
+        state = self.state
+        with self._pairing_lock:
+            self._unpaired.append((sample.t_mono_ns, axial))
+            self._pair_ready(math.inf if state is None else state.t_mono_ns + int(MAX_DEPTH_EXTRAPOLATION_S * 1e9))
+
+    def flush(self) -> None:
+        """Pair every waiting force sample now, with the depth there is (before a trial's samples are taken)."""
+        with self._pairing_lock:
+            self._pair_ready(math.inf)
+
+    def _pair_ready(self, placed_through_ns: float) -> None:
+        """Pair the waiting samples the robot states place (up to ``placed_through_ns``), and those that waited too
+        long; the rest wait, in order (call with the pairing lock held)."""
+        now = monotonic_ns()
+        while self._unpaired:
+            t, axial = self._unpaired[0]
+            if t > placed_through_ns and now - t < MAX_PAIRING_WAIT_S * 1e9:
+                return
+            self._unpaired.popleft()
+            depth = self.depth_at(t)
+            ins = self._insert
+            if ins is not None:
+                ins.append((depth, axial))
+            rec = self.recorder
+            if rec is not None:
+                rec.record_needle(t, depth, self.velocity_mm_s, axial)
+            with self._force_arrived:  # after the sample is collected and recorded: "arrived" means it is in place
+                self.last_force_t_ns = max(self.last_force_t_ns, t)
+                self._force_arrived.notify_all()
+
+    def wait_for_force_through(self, t_mono_ns: int, timeout_s: float = FORCE_CATCH_UP_S) -> bool:
+        """Wait (at most ``timeout_s``) until a force sample measured at or after ``t_mono_ns`` has been fused.
+
+        The two streams arrive independently: when a move is reported done, the force samples of its last
+        milliseconds may still be on their way (a sensor reader held off the CPU delivers them in a burst, stamped
+        with their own times).  True when they are in; False after ``timeout_s``, or at once when the monitor has
+        tripped (the trip is handled first).
+        """
+        deadline = time.monotonic() + timeout_s
+        with self._force_arrived:
+            while self.last_force_t_ns < t_mono_ns:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or self.monitor.tripped.is_set():  # a trip is handled at once, not after this
+                    return False
+                self._force_arrived.wait(min(remaining, TRIP_POLL_S))
+        return True
 
     def depth_at(self, t_mono_ns: int) -> float:
         """Tip depth at a force sample's time: between two robot states, interpolated; after the newest, its depth
@@ -128,10 +196,12 @@ class StreamFusion:
         return len(self._zero_buffer or [])
 
     def collect_insertion(self) -> None:
-        """Start collecting (depth, axial force) pairs for the insertion's metrics."""
+        """Start collecting (depth, axial force) pairs for the insertion's metrics, and its deepest state."""
+        self.insertion_deepest_mm = -math.inf
         self._insert = []
 
     def take_insertion(self) -> np.ndarray:
         """Stop collecting; the pairs as an (n, 2) array (one NaN row when there were none)."""
+        self.flush()
         pairs, self._insert = self._insert, None
         return np.array(pairs or [(math.nan, math.nan)], dtype=float)

@@ -46,8 +46,13 @@ def format_depths(depths: tuple[float, ...]) -> str:
     return ";".join(f"{d:.1f}" for d in depths)
 
 
-def insertion_metrics(depth_mm: np.ndarray, force_n: np.ndarray, target_depth_mm: float) -> TrialMetrics:
+def insertion_metrics(depth_mm: np.ndarray, force_n: np.ndarray, target_depth_mm: float,
+                      deepest_state_mm: float = math.nan) -> TrialMetrics:
     """Figures of an insertion from its (depth, axial force) samples, in time order (the insert phase).
+
+    ``max_depth_mm`` is the deepest the tip went: the deepest robot state of the insert when ``deepest_state_mm``
+    is given (the robot stream sees every position; a force sample may be missing at the deepest one), else the
+    deepest force sample's depth.
 
     Peak and punctures come from :func:`pcnl_rig.analysis.detection.insertion_events` (smoothed force, noise band
     measured in air before the surface).  ``puncture_depth_mm`` is the first puncture's (NaN when none); the steady
@@ -66,5 +71,6 @@ def insertion_metrics(depth_mm: np.ndarray, force_n: np.ndarray, target_depth_mm
     steady = (d >= lo) & (d <= hi)
     mean = float(np.mean(raw[steady])) if np.any(steady) else math.nan
     return TrialMetrics(peak_force_n=ev.peak_force_n, peak_depth_mm=ev.peak_depth_mm, puncture_depth_mm=puncture,
-                        steady_mean_force_n=mean, max_depth_mm=float(np.max(d)), samples=int(d.size),
+                        steady_mean_force_n=mean, max_depth_mm=float(np.nanmax([np.max(d), deepest_state_mm])),
+                        samples=int(d.size),
                         puncture_depths_mm=depths, touched=ev.touched)

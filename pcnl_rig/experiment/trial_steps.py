@@ -18,6 +18,7 @@ import numpy as np
 from pcnl_rig.errors import DeviceFault, RigTimeoutError, SafetyTrip
 from pcnl_rig.experiment.after_trip import decide_retraction, needle_left, needle_out, series_goes_on
 from pcnl_rig.experiment.contact_check import check_contact
+from pcnl_rig.experiment.fusion import FORCE_CATCH_UP_S
 from pcnl_rig.experiment.interrupt import Interrupted
 from pcnl_rig.experiment.metrics import TrialMetrics, insertion_metrics
 from pcnl_rig.experiment.plan import Phase, Trial, move_duration_s, site_pose, tip_depth_mm
@@ -53,7 +54,7 @@ def _quietly(rec: Recorder, write: Callable[[Recorder], None]) -> None:
         log.debug("not recorded (%s)", err)
 
 
-def _figures_of_a_tripped_insertion(trial: Trial, samples: np.ndarray) -> TrialMetrics:
+def _figures_of_a_tripped_insertion(trial: Trial, samples: np.ndarray, deepest_state_mm: float) -> TrialMetrics:
     """The run summary's figures of an insertion a trip ended, or none if they cannot be computed.
 
     They are for the record; the trip's handling (the pull-out, the reason, the series' rule) must go on whatever
@@ -61,7 +62,7 @@ def _figures_of_a_tripped_insertion(trial: Trial, samples: np.ndarray) -> TrialM
     instead of the trip, without the retraction the protocol asked for.
     """
     try:
-        return insertion_metrics(samples[:, 0], samples[:, 1], trial.depth_mm)
+        return insertion_metrics(samples[:, 0], samples[:, 1], trial.depth_mm, deepest_state_mm)
     except Exception:
         log.exception("%s: the figures of the tripped insertion could not be computed (%d samples); the trip is "
                       "handled without them", trial.label, samples.shape[0])
@@ -104,6 +105,7 @@ class TrialSteps:
                     self._end(rec, result, Status.FAIL, f"{type(err).__name__}: {err}", retracted=False)
                     raise
                 finally:
+                    r.fusion.flush()  # the trial's last force samples into its recording
                     r.fusion.recorder = None
                     r.fusion.take_insertion()
                     result.duration_s = (monotonic_ns() - t0) / 1e9
@@ -164,14 +166,31 @@ class TrialSteps:
             self._record_prediction(trial, rec)
             r.fusion.collect_insertion()
             r._move(phase, rec, trial)
+            self._wait_for_the_strokes_last_forces(trial)
+            r._check_trip()  # a trip while waiting is the insert's
+            deepest = r.fusion.insertion_deepest_mm
             samples = r.fusion.take_insertion()
             result.insertion = samples
-            result.metrics = insertion_metrics(samples[:, 0], samples[:, 1], trial.depth_mm)
+            result.metrics = insertion_metrics(samples[:, 0], samples[:, 1], trial.depth_mm, deepest)
         elif phase.target is not None:
             r._move(phase, rec, trial)
         else:
             r._wait(phase.duration_s)
         r._remaining_s -= phase.duration_s
+
+    def _wait_for_the_strokes_last_forces(self, trial: Trial) -> None:
+        """Let the force samples up to the insert's end arrive before its samples are taken (bounded).
+
+        Taken as soon as the move was done, a stroke whose last samples were still on their way (the sensor's reader
+        held off the CPU; seen under load for the last 85 ms of a 40 mm/s stroke) had a run summary without its
+        deepest millimetres: its peak force and steady phase short of the end.
+        """
+        fusion = self.r.fusion
+        end = fusion.state
+        if end is None or fusion.wait_for_force_through(end.t_mono_ns) or self.r.monitor.tripped.is_set():
+            return
+        log.warning("%s: no force sample measured after the insert's end arrived within %.1f s; its figures use the "
+                    "samples there are", trial.label, FORCE_CATCH_UP_S)
 
     def _record_prediction(self, trial: Trial, rec: Recorder) -> None:
         """The model's curve on ``/model/prediction``, its time zero at the start of the insertion (~100 Hz)."""
@@ -229,9 +248,10 @@ class TrialSteps:
         reason = f"safety trip ({trip.monitor}) in {phase}: {trip.message}"
         _quietly(rec, lambda x: x.event("safety_trip", trip.monitor, trial=trial.index, phase=phase,
                                         **trip.as_fields()))
+        deepest = r.fusion.insertion_deepest_mm
         samples = r.fusion.take_insertion()
         if phase == "insert" and samples.shape[0] > 1:
-            result.metrics = _figures_of_a_tripped_insertion(trial, samples)
+            result.metrics = _figures_of_a_tripped_insertion(trial, samples, deepest)
         decision = decide_retraction(r.plan.protocol.after_trip, trip, phase)
         retracted = False
         if needle_out(r.fusion.depth_mm):

@@ -27,6 +27,7 @@ import numpy as np
 
 from pcnl_rig.config import ToolConfig
 from pcnl_rig.records import Pose, Wrench, rotvec_to_matrix
+from pcnl_rig.timebase import monotonic_ns
 
 if TYPE_CHECKING:
     from pcnl_rig.model import ModelParams, StepOutput
@@ -34,8 +35,14 @@ if TYPE_CHECKING:
 GRAVITY_M_S2 = 9.81
 
 
-#: Control cycles kept for sensor reads at past times: ~1 s at 500 Hz, as far back as the FT300 double catches up.
+#: Model steps kept for sensor reads at past times: ~1 s of 2 ms steps, as far back as the FT300 double catches up.
 HISTORY_STATES = 512
+#: Longest a sensor read waits for the arm to reach the read's time (s, on the host clock since the arm's newest
+#: cycle): the UR double held off the CPU catches up within this; an arm that stopped being stepped (its double
+#: closed) leaves the world as it is, and reads are answered at once again.
+CATCH_UP_S = 0.5
+#: A read counts as ahead of the arm when it is more than this many of the arm's control cycles past its newest.
+AHEAD_CYCLES = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,6 +166,10 @@ class World:
         self.tool = tool if tool is not None else ToolConfig()
         self.dt_s = dt_s
         self._lock = threading.Lock()
+        self._stepped = threading.Condition(self._lock)  # notified whenever the arm's newest cycle moves on
+        self._cycle_ns = 0  # the arm's control cycle: the shortest step between two of its cycles seen
+        #: Sensor reads that had to wait for the arm to reach their time (the UR double held off the CPU).
+        self.reads_waited = 0
         self._steppers = {v.name: model.InsertionStepper(self.params, dt_s=dt_s) for v in self.scene.volumes}
         self._last_t: dict[str, float] = {}
         self._last_depth: dict[str, float] = {}
@@ -172,7 +183,27 @@ class World:
 
     # -- MotionWorld (called by the UR double every control cycle) -------------------------------------------------
     def set_tcp(self, t_mono_ns: int, pose: Pose, tcp_speed: tuple[float, ...]) -> None:
-        """Advance the physics to ``t_mono_ns`` with the tip at ``pose`` moving at ``tcp_speed`` (base frame)."""
+        """Advance the physics to ``t_mono_ns`` with the tip at ``pose`` moving at ``tcp_speed`` (base frame).
+
+        A step longer than the model's (a CB3's 8 ms cycle, or cycles the UR double skipped while it was held off
+        the CPU) is taken in model steps with the tip moved linearly between the two cycles, and each one is kept
+        for the sensor: frames sampled meanwhile read the needle where it was then, not frozen before the skip and
+        then jumped (a 104 ms hold of the UR double once hid a 160 mm/s needle's whole surface crossing).
+        """
+        with self._lock:
+            last = self._history[-1] if self._history else None
+        if last is not None:
+            gap_ns = t_mono_ns - last[0]
+            if gap_ns > 0 and (self._cycle_ns == 0 or gap_ns < self._cycle_ns):
+                self._cycle_ns = gap_ns
+            n = math.ceil(gap_ns / (self.dt_s * 1e9) - 1e-9) if 0 < gap_ns <= 1e9 else 1
+            a, b = last[1].position, pose.position
+            for k in range(1, n):
+                x, y, z = (float(v) for v in a + k / n * (b - a))
+                self._set_one(last[0] + gap_ns * k // n, Pose(x, y, z, pose.rx, pose.ry, pose.rz), tcp_speed)
+        self._set_one(t_mono_ns, pose, tcp_speed)
+
+    def _set_one(self, t_mono_ns: int, pose: Pose, tcp_speed: tuple[float, ...]) -> None:
         tip = pose.position
         axis = pose.tool_z()
         velocity = float(np.asarray(tcp_speed[:3], dtype=float) @ axis)
@@ -198,6 +229,7 @@ class World:
             self._pose = pose
             self._state = active if active is not None else ContactState(t_mono_ns, None, 0.0, velocity)
             self._history.append((t_mono_ns, pose, self._state))
+            self._stepped.notify_all()
 
     def _at(self, t_mono_ns: int) -> tuple[Pose, ContactState]:
         """The pose and contact of the newest cycle at or before ``t_mono_ns``: the current ones for a read at or after
@@ -208,6 +240,32 @@ class World:
             if t <= t_mono_ns:
                 return pose, state
         return self._history[0][1], self._history[0][2]
+
+    def wait_for_the_arm(self, t_mono_ns: int) -> bool:
+        """Wait (bounded) until the arm has been stepped to about ``t_mono_ns``; True if it had to wait.
+
+        The FT300 double calls this before the frames due at that time, so that the frames that fell due meanwhile
+        go out together with the first, as the backlog a sensor's host reads in one go (the driver then stamps
+        each a sensor period apart, at its own time).
+        """
+        with self._lock:
+            return self._wait_for_the_arm(t_mono_ns)
+
+    def _wait_for_the_arm(self, t_mono_ns: int) -> bool:
+        """A read well past the arm's newest cycle, while the arm is being stepped on the host clock, waits (bounded)
+        for the arm to get there: the UR double was held off the CPU, and the needle went on moving meanwhile (call
+        with the lock held).  Read at once, the frame would show the needle frozen before the hold.
+        """
+        def behind() -> bool:
+            newest = self._history[-1][0] if self._history else None
+            return (newest is not None and t_mono_ns - newest > AHEAD_CYCLES * self._cycle_ns > 0
+                    and monotonic_ns() - newest < CATCH_UP_S * 1e9)
+
+        if not behind():
+            return False
+        self.reads_waited += 1
+        self._stepped.wait_for(lambda: not behind(), CATCH_UP_S)
+        return True
 
     def _advance(self, name: str, t_s: float, depth_m: float, velocity_m_s: float) -> StepOutput:
         """Step one volume's model to ``t_s``, sub-stepping a long control cycle with interpolated depth."""
@@ -236,6 +294,7 @@ class World:
     def wrench_at(self, t_mono_ns: int) -> Wrench:
         """The true wrench in the sensor frame (N, N·m): contact force plus the payload's weight, no bias or noise."""
         with self._lock:
+            self._wait_for_the_arm(t_mono_ns)
             pose, s = self._at(t_mono_ns)
         # Contact: axial resistance along −z, lateral forces along the sensor's x and y; they act at the tip.
         f_contact = np.array([s.lateral_force_n[0], s.lateral_force_n[1], -s.axial_force_n])

@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -113,6 +114,49 @@ def test_full_series_succeeds_and_every_file_loads(tmp_path: Path, make_protocol
     # trials: the sensor's noise (σ ≈ 0.5 N per sample) would make one short trial's mean a coin toss.
     gel, air = pd.concat(in_gel), pd.concat(in_air)
     assert gel.mean() > air.mean() + 0.2, (gel.mean(), air.mean(), len(gel))
+
+
+def test_a_hold_of_the_ur_double_at_the_surface_crossing_leaves_no_hole_in_the_needle_record(
+        tmp_path: Path, make_protocol: Callable[..., Protocol]) -> None:
+    # A loaded machine once held the UR double 104 ms while a 160 mm/s needle crossed the gel surface: the world the
+    # FT300 double reads stood still, the force samples of the hold were paired with depths carried from before it,
+    # and the recording had no sample in the 5 mm below the surface ("first contact: not determined").  Held here on
+    # purpose, the record must go on at the sensor's 100 Hz and the needle's speed through the hold.
+    speed_mm_s = 160.0
+
+    def fast(d: dict[str, Any]) -> None:
+        d["insertion"].update(speed_mm_s=speed_mm_s)
+        d["series"].update(speeds_mm_s=[speed_mm_s], depths_mm=[20.0])
+
+    protocol = make_protocol(fast)
+    with _sim(protocol) as sim:
+        runner = _runner(sim, protocol, tmp_path / "s")
+
+        def hold() -> None:
+            release = threading.Event()
+            held = sim.ur.hold_off(release)
+            try:
+                held.wait(30.0)
+                time.sleep(0.12)  # the hold's length: what a busy machine did to the double, not a wait for anything
+            finally:
+                release.set()
+
+        _when(runner, lambda s: runner._phase == "insert" and runner.monitor.last_depth_mm > -2.0, hold)
+        result = runner.run()
+        _arm_at_rest(sim)
+    assert result.status == "success", result.reason
+    run = load_run(result.trials[0].path)
+    phases = run["/experiment/events"].query("kind == 'phase'")
+    starts = dict(zip(phases["name"], phases.index, strict=True))
+    states = run["/ur/state"].loc[starts["insert"]:starts["dwell"]]
+    assert np.diff(states.index.to_numpy()).max() >= 0.1, "the UR double was not held during the stroke"
+    needle = run["/needle"].loc[starts["insert"]:starts["dwell"]]
+    t, depth = needle.index.to_numpy(), needle["depth_mm"].to_numpy()
+    assert np.diff(t).max() < 0.03, "the force record has a hole"
+    # One sensor period at the stroke's speed is 1.6 mm; a sample standing still through the hold, then the needle
+    # 15 mm further, is what the old world and fusion gave.
+    assert np.diff(depth).max() < 2 * speed_mm_s * 0.01, np.diff(depth).max()
+    assert np.count_nonzero((depth > 0.0) & (depth <= 5.0)) >= 2  # the first-contact window has its samples
 
 
 def _stiff_gel() -> Any:

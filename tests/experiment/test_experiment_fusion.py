@@ -9,11 +9,12 @@ from pathlib import Path
 import pytest
 
 from pcnl_rig.config import Workspace
-from pcnl_rig.experiment.fusion import MAX_DEPTH_EXTRAPOLATION_S, StreamFusion
+from pcnl_rig.experiment.fusion import MAX_DEPTH_EXTRAPOLATION_S, MAX_PAIRING_WAIT_S, StreamFusion
 from pcnl_rig.experiment.safety import SafetyLimits, SafetyMonitor
 from pcnl_rig.recording import Recorder, load_run
 from pcnl_rig.recording import topics as t
 from pcnl_rig.records import Pose, RobotState, Wrench, WrenchSample
+from pcnl_rig.timebase import monotonic_ns
 
 SURFACE_Z = 0.10
 T0 = 5_000_000_000
@@ -85,3 +86,31 @@ def test_a_late_force_sample_takes_the_depth_between_the_states_around_it() -> N
     f.on_wrench(_force(T0 + 20_000_000, 2.0))  # at a state's time
     pairs = f.take_insertion()
     assert pairs[:, 0].tolist() == pytest.approx([10.3, 10.4])
+
+
+def test_a_force_sample_in_a_hole_of_the_robot_stream_waits_for_the_state_after_it() -> None:
+    # The robot stream fell silent for 100 ms (the controller skipped packages, or its reader was held off the CPU)
+    # while the force stream went on: a force sample 50 ms past the newest state is placed between the states on
+    # both sides of the hole once the next arrives, not carried 20 ms and then left standing (which put a 160 mm/s
+    # stroke's surface crossing at no depth at all).
+    f = _fusion()
+    t0 = monotonic_ns()  # recent: a sample waits for the next state only as long as MAX_PAIRING_WAIT_S on this clock
+    f.on_state(_state(t0, 10.0))
+    f.collect_insertion()
+    f.on_wrench(_force(t0 + 50_000_000, 1.0))
+    assert f.last_force_t_ns < t0, "paired before the state that places it"
+    f.on_state(_state(t0 + 100_000_000, 12.0))
+    f.on_wrench(_force(t0 + 105_000_000, 2.0))
+    pairs = f.take_insertion()
+    assert pairs[:, 0].tolist() == pytest.approx([11.0, 12.0 + SPEED_MM_S * 0.005])
+    assert pairs[:, 1].tolist() == pytest.approx([1.0, 2.0])
+
+
+def test_a_force_sample_waits_no_longer_than_its_bound_for_a_silent_robot_stream() -> None:
+    f = _fusion()
+    t0 = monotonic_ns() - int(2 * MAX_PAIRING_WAIT_S * 1e9)  # the robot stream has been silent for a while
+    f.on_state(_state(t0, 10.0))
+    f.collect_insertion()
+    f.on_wrench(_force(t0 + int(0.8 * MAX_PAIRING_WAIT_S * 1e9), 1.0))  # older than its bound: paired, carried
+    assert f.last_force_t_ns == t0 + int(0.8 * MAX_PAIRING_WAIT_S * 1e9)
+    assert f.take_insertion()[:, 0].tolist() == pytest.approx([10.0 + SPEED_MM_S * MAX_DEPTH_EXTRAPOLATION_S])

@@ -23,6 +23,7 @@ from pcnl_rig.experiment.protocol import Protocol
 from pcnl_rig.experiment.rig import Rig
 from pcnl_rig.experiment.runner import Runner
 from pcnl_rig.recording.loader import load_run
+from pcnl_rig.records import RobotState
 
 
 @pytest.fixture
@@ -77,6 +78,38 @@ def test_full_series_succeeds_and_files_load(rig: tuple[Rig, MockRobot, MockSens
     series = load_run(result.series_path)
     assert series.status == "success"
     assert len(robot.stop_calls) >= 1  # the finally stops the arm on every exit path
+
+
+def test_a_strokes_last_force_samples_arriving_late_still_count(rig: tuple[Rig, MockRobot, MockSensor],
+                                                                tmp_path: Path,
+                                                                make_protocol: Callable[..., Protocol]) -> None:
+    # Under load the sensor's thread was once held off for the last 85 ms of a 15 mm stroke: the run summary, taken
+    # as soon as the move was done, had no force sample past 11.6 mm, and index.csv said so as the trial's depth.
+    # Here the sensor is silent from 11 mm on and speaks again only once the arm has been at rest for 0.2 s (robot
+    # clock): the stroke's figures must still reach its end.
+    r, robot, sensor = rig
+    rest_since: list[int] = []
+
+    def hold_the_sensor(state: RobotState) -> None:
+        depth_mm = (0.10 - state.tcp_pose.z) * 1000.0
+        if not rest_since and not sensor.stalled and depth_mm > 11.0 and state.tcp_speed[2] != 0.0:
+            sensor.stalled = True
+        elif sensor.stalled and state.tcp_speed[2] == 0.0:
+            rest_since.append(state.t_mono_ns)
+            if state.t_mono_ns - rest_since[0] >= 200_000_000:
+                sensor.stalled = False
+
+    robot.subscribe(hold_the_sensor)
+    result = _runner(r, make_protocol(lambda d: d["series"].update(depths_mm=[15.0])), tmp_path / "s").run()
+    assert result.status == "success", result.reason
+    assert rest_since, "the sensor was never held"
+    trial = result.trials[0]
+    assert trial.metrics.max_depth_mm == pytest.approx(15.0, abs=0.05)
+    # The force measured at full depth is in the stroke's samples: 0.6 N + 0.1 N/mm × 15 mm.
+    deepest_pair = trial.insertion[int(trial.insertion[:, 0].argmax())]
+    assert deepest_pair[0] == pytest.approx(15.0, abs=0.05)
+    assert deepest_pair[1] == pytest.approx(2.1, abs=0.05)
+    assert float(read_index(result.index_path)[0]["max_depth_mm"]) == pytest.approx(15.0, abs=0.05)
 
 
 def test_force_trip_stops_at_once_fails_trial_and_stops_series(rig: tuple[Rig, MockRobot, MockSensor],

@@ -230,6 +230,16 @@ def test_metrics_puncture_peak_steady() -> None:
     assert m.max_depth_mm == pytest.approx(60.0)
 
 
+def test_the_deepest_depth_is_the_arms_when_its_last_force_samples_are_missing() -> None:
+    # The robot stream sees every position; the force samples of a stroke's last millimetres can be missing (the
+    # sensor's reader held off), and the deepest of them is then not how deep the needle went.
+    depth = np.linspace(-5.0, 11.6, 200)
+    force = np.clip(depth, 0.0, None) * 0.1
+    assert insertion_metrics(depth, force, 15.0, deepest_state_mm=15.0).max_depth_mm == pytest.approx(15.0)
+    assert insertion_metrics(depth, force, 15.0).max_depth_mm == pytest.approx(11.6)  # no states: the samples'
+    assert insertion_metrics(depth, force, 15.0, -math.inf).max_depth_mm == pytest.approx(11.6)  # none collected
+
+
 def test_metrics_of_no_samples_are_nan() -> None:
     m = insertion_metrics(np.array([]), np.array([]), 50.0)
     assert math.isnan(m.peak_force_n) and m.samples == 0

@@ -4,6 +4,10 @@ reads each frame's force where the needle was then, as the real sensor samples o
 from __future__ import annotations
 
 import math
+import threading
+
+import pytest
+from waits import wait_until
 
 from pcnl_rig.records import Pose
 from pcnl_rig.sim_doubles.world import GelScene, World
@@ -42,3 +46,64 @@ def test_a_reset_forgets_the_history() -> None:
     world.reset()
     assert world.contact.axial_force_n == 0.0
     assert world.wrench_at(t0 + 398 * CYCLE_NS).fz != fz[398]  # the old contact is not read back after fresh gel
+
+
+def _down(world: World, depth_m: float) -> Pose:
+    entry = world.scene.volumes[0].entry_m
+    return Pose(entry[0], entry[1], entry[2] - depth_m, math.pi, 0.0, 0.0)
+
+
+#: 100 mm/s into the gel, from 2 mm above its surface.
+SPEED_M_S = 0.1
+VELOCITY = (0.0, 0.0, -SPEED_M_S, 0.0, 0.0, 0.0)
+
+
+def _every_cycle(t0: int, cycles: int) -> World:
+    world = World(GelScene.default())
+    for k in range(cycles + 1):
+        world.set_tcp(t0 + k * CYCLE_NS, _down(world, -0.002 + SPEED_M_S * k * CYCLE_NS / 1e9), VELOCITY)
+    return world
+
+
+def test_cycles_the_arm_skipped_are_read_where_the_needle_was_then() -> None:
+    # The UR double held off the CPU skips cycles and then steps once, the needle 10 mm further: a frame sampled in
+    # the gap must read the needle on its way through the surface, as a world stepped every cycle gives it.
+    t0 = 10**9
+    skipped = World(GelScene.default())
+    skipped.set_tcp(t0, _down(skipped, -0.002), VELOCITY)
+    skipped.set_tcp(t0 + CYCLE_NS, _down(skipped, -0.002 + SPEED_M_S * CYCLE_NS / 1e9), VELOCITY)
+    skipped.set_tcp(t0 + 60 * CYCLE_NS, _down(skipped, -0.002 + SPEED_M_S * 60 * CYCLE_NS / 1e9), VELOCITY)
+    reference = _every_cycle(t0, 60)
+    for k in (10, 25, 40, 59):  # 0, 3, 6 and 9.8 mm into the gel
+        t = t0 + k * CYCLE_NS
+        assert skipped.wrench_at(t).fz == pytest.approx(reference.wrench_at(t).fz, abs=1e-9), k
+    assert reference.wrench_at(t0 + 59 * CYCLE_NS).fz < reference.wrench_at(t0 + 10 * CYCLE_NS).fz - 0.1  # resisting
+
+
+def test_a_read_ahead_of_a_held_arm_waits_for_it_and_reads_the_needle_then(monkeypatch: pytest.MonkeyPatch) -> None:
+    # A frame due while the UR double is held off the CPU is sampled once the arm has stepped past its time, not
+    # from the world frozen before the hold (the sensor's frame then goes out late, stamped with its own time).
+    from pcnl_rig.sim_doubles import world as world_module
+    from pcnl_rig.timebase import monotonic_ns
+
+    monkeypatch.setattr(world_module, "CATCH_UP_S", 60.0)  # only bounds a hang: the test releases the arm itself
+    t0 = monotonic_ns()
+    world = World(GelScene.default())
+    world.set_tcp(t0, _down(world, -0.002), VELOCITY)
+    world.set_tcp(t0 + CYCLE_NS, _down(world, -0.002 + SPEED_M_S * CYCLE_NS / 1e9), VELOCITY)
+    read: list[float] = []
+    reader = threading.Thread(target=lambda: read.append(world.wrench_at(t0 + 40 * CYCLE_NS).fz))
+    reader.start()
+    wait_until(lambda: world.reads_waited or not reader.is_alive(), what="the read to start")
+    assert world.reads_waited == 1 and not read, "the read did not wait for the held arm"
+    world.set_tcp(t0 + 60 * CYCLE_NS, _down(world, -0.002 + SPEED_M_S * 60 * CYCLE_NS / 1e9), VELOCITY)
+    reader.join(timeout=60.0)
+    assert read == [pytest.approx(_every_cycle(t0, 60).wrench_at(t0 + 40 * CYCLE_NS).fz, abs=1e-9)]
+
+
+def test_a_read_far_past_an_arm_no_longer_stepped_is_answered_at_once() -> None:
+    # The arm's double closed (or a test drives the world by hand on its own clock): nothing waits.
+    world = _every_cycle(10**9, 10)
+    before = world.reads_waited
+    world.wrench_at(10**18)
+    assert world.reads_waited == before

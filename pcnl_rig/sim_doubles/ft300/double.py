@@ -118,6 +118,7 @@ class FT300Double:
         self._ff_run = 0
         self._inbuf = bytearray()
         self._pending: deque[tuple[int, bytes]] = deque()
+        self._batch: bytearray | None = None  # frames of one backlog, written together (see _emit_due)
         self._seq = 0
         #: Every frame sent (bounded), for tests.
         self.sent: deque[SentFrame] = deque(maxlen=200_000)
@@ -362,13 +363,23 @@ class FT300Double:
         if self.streaming and not self.faults.stall:
             due = self._stream_start_ns + self._k * PERIOD_NS
             if now >= due:
+                wait_for_the_arm = getattr(self.source, "wait_for_the_arm", None)  # the rig's world: see there
+                if wait_for_the_arm is not None and wait_for_the_arm(due):
+                    now = monotonic_ns()  # the frames that fell due meanwhile go out with this one
                 late = (now - due) // PERIOD_NS
                 if late >= _MAX_CATCH_UP:  # the thread was starved: skip ahead rather than burst
                     self._k += int(late)
                 n = min(int(late) + 1, _MAX_CATCH_UP)
-                for _ in range(n):
-                    self._emit_frame(self._stream_start_ns + self._k * PERIOD_NS)
-                    self._k += 1
+                # A backlog goes out in one write, as a host that was held reads the sensor's frames in one go.
+                self._batch = bytearray()
+                try:
+                    for _ in range(n):
+                        self._emit_frame(self._stream_start_ns + self._k * PERIOD_NS)
+                        self._k += 1
+                finally:
+                    batch, self._batch = bytes(self._batch), None
+                    if batch:
+                        self._write(batch)
         elif self.streaming and self.faults.stall:
             # While stalled the deadlines keep moving, so the stream resumes on the sensor's own 10 ms grid.
             self._k = max(self._k, (now - self._stream_start_ns) // PERIOD_NS + 1)
@@ -408,7 +419,10 @@ class FT300Double:
     def _queue_write(self, data: bytes, delay_ns: int) -> None:
         now = monotonic_ns()
         if not self._pending and delay_ns == 0:
-            self._write(data)
+            if self._batch is not None:
+                self._batch += data
+            else:
+                self._write(data)
             return
         due = max(now + delay_ns, self._pending[-1][0] if self._pending else 0)
         self._pending.append((due, data))
