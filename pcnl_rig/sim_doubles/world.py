@@ -192,6 +192,7 @@ class World:
         """
         with self._lock:
             last = self._history[-1] if self._history else None
+        steps = []
         if last is not None:
             gap_ns = t_mono_ns - last[0]
             if gap_ns > 0 and (self._cycle_ns == 0 or gap_ns < self._cycle_ns):
@@ -200,10 +201,17 @@ class World:
             a, b = last[1].position, pose.position
             for k in range(1, n):
                 x, y, z = (float(v) for v in a + k / n * (b - a))
-                self._set_one(last[0] + gap_ns * k // n, Pose(x, y, z, pose.rx, pose.ry, pose.rz), tcp_speed)
-        self._set_one(t_mono_ns, pose, tcp_speed)
+                steps.append(self._step(last[0] + gap_ns * k // n, Pose(x, y, z, pose.rx, pose.ry, pose.rz), tcp_speed))
+        steps.append(self._step(t_mono_ns, pose, tcp_speed))
+        # The cycle is published whole, after its steps are computed: a sensor read woken part-way through a long
+        # cycle would find the arm "close enough" to its time and read a step short of it (seen under load).
+        with self._lock:
+            self._history.extend(steps)
+            _, self._pose, self._state = steps[-1]
+            self._stepped.notify_all()
 
-    def _set_one(self, t_mono_ns: int, pose: Pose, tcp_speed: tuple[float, ...]) -> None:
+    def _step(self, t_mono_ns: int, pose: Pose, tcp_speed: tuple[float, ...]) -> tuple[int, Pose, ContactState]:
+        """One model step with the tip at ``pose``: the history entry it makes (published by :meth:`set_tcp`)."""
         tip = pose.position
         axis = pose.tool_z()
         velocity = float(np.asarray(tcp_speed[:3], dtype=float) @ axis)
@@ -225,11 +233,7 @@ class World:
             )
             if active is None or abs(state.axial_force_n) > abs(active.axial_force_n):
                 active = state
-        with self._lock:
-            self._pose = pose
-            self._state = active if active is not None else ContactState(t_mono_ns, None, 0.0, velocity)
-            self._history.append((t_mono_ns, pose, self._state))
-            self._stepped.notify_all()
+        return t_mono_ns, pose, active if active is not None else ContactState(t_mono_ns, None, 0.0, velocity)
 
     def _at(self, t_mono_ns: int) -> tuple[Pose, ContactState]:
         """The pose and contact of the newest cycle at or before ``t_mono_ns``: the current ones for a read at or after

@@ -101,6 +101,34 @@ def test_a_read_ahead_of_a_held_arm_waits_for_it_and_reads_the_needle_then(monke
     assert read == [pytest.approx(_every_cycle(t0, 60).wrench_at(t0 + 40 * CYCLE_NS).fz, abs=1e-9)]
 
 
+def test_a_long_cycle_is_published_whole_never_part_way(monkeypatch: pytest.MonkeyPatch) -> None:
+    # A read woken while the UR double was still stepping through a skip found the arm within three cycles of its
+    # time and read a step short of it (1.7005 N for 1.6825 N, seen under load). A cycle is published whole: a read
+    # made while its steps are being computed sees the world before it, and one after it the world at its own time.
+    from pcnl_rig.sim_doubles import world as world_module
+    from pcnl_rig.timebase import monotonic_ns
+
+    monkeypatch.setattr(world_module, "CATCH_UP_S", 0.0)  # no read waits here: the reads below are made in the step
+    t0 = monotonic_ns() - 10**9
+    mid_cycle: list[float] = []
+
+    class ReadInTheStep(World):
+        def _advance(self, name, t_s, depth_m, velocity_m_s):  # type: ignore[no-untyped-def]
+            if not mid_cycle and t_s * 1e9 >= t0 + 38 * CYCLE_NS:  # steps through 37 computed, 38 under way
+                mid_cycle.append(self.wrench_at(t0 + 20 * CYCLE_NS).fz)
+            return super()._advance(name, t_s, depth_m, velocity_m_s)
+
+    world = ReadInTheStep(GelScene.default())
+    world.set_tcp(t0, _down(world, -0.002), VELOCITY)
+    world.set_tcp(t0 + CYCLE_NS, _down(world, -0.002 + SPEED_M_S * CYCLE_NS / 1e9), VELOCITY)
+    before = world.wrench_at(t0 + 20 * CYCLE_NS).fz
+    world.set_tcp(t0 + 60 * CYCLE_NS, _down(world, -0.002 + SPEED_M_S * 60 * CYCLE_NS / 1e9), VELOCITY)
+    reference = _every_cycle(t0, 60).wrench_at(t0 + 20 * CYCLE_NS).fz
+    assert abs(reference - before) > 0.05  # the needle is in the gel 20 cycles on: the two readings differ
+    assert mid_cycle == [before], "a read during the cycle saw part of it"
+    assert world.wrench_at(t0 + 20 * CYCLE_NS).fz == pytest.approx(reference, abs=1e-9)
+
+
 def test_a_read_far_past_an_arm_no_longer_stepped_is_answered_at_once() -> None:
     # The arm's double closed (or a test drives the world by hand on its own clock): nothing waits.
     world = _every_cycle(10**9, 10)
