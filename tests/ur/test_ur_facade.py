@@ -191,28 +191,62 @@ def _raw_program_client(d: URControllerDouble, layout: cp.ProgramLayout) -> tupl
     return s, recipe
 
 
-def test_watchdog_stops_the_arm_when_the_host_socket_closes(double: URControllerDouble) -> None:
-    layout = cp.ProgramLayout(24, 10.0)
-    sock, recipe = _raw_program_client(double, layout)
-    assert _wait_until(lambda: double.program_running, 5)
-    target = double.tcp_pose.translated([0.0, 0.0, -0.2])
-    keep = sock.sendall  # type: ignore[attr-defined]
-    keep(c.encode(c.DataPackage(recipe.recipe_id, recipe.pack([cp.CMD_MOVEL, 1, *target.as_list(), 1.0, 0.05]))))
-    assert _wait_until(lambda: float(np.linalg.norm(double.tcp_speed[:3])) > 0.049, 5)
-    t0 = time.monotonic()
-    sock.close()  # type: ignore[attr-defined]
-    assert _wait_until(lambda: not double.is_moving, 5)
-    elapsed = time.monotonic() - t0
-    # Watchdog period (0.1 s) + deceleration at the program-stop rate (0.05 / 2 = 25 ms), plus scheduling slack.
-    assert elapsed < 0.1 + 0.025 + 0.3
+#: The watchdog rate of the two tests below: 2 Hz, so that only a host silent for 0.5 s trips it early. At the
+#: driver's 10 Hz a loaded test machine once held the bare client 0.1 s between the program's start and its first
+#: command, and the watchdog rightly stopped the program before the arm moved.
+_TEST_WATCHDOG_HZ = 2.0
+
+
+def _assert_the_watchdog_stopped_the_program(double: URControllerDouble, silent_from_s: float) -> None:
+    """The program was stopped by the RTDE watchdog one watchdog period after the host's last input package, on the
+    controller's clock (a busy test machine stretches the host's), and the arm came to rest."""
+    assert _wait_until(lambda: not double.is_moving, 30)
+    arm = double.arm
+    with arm.lock:
+        stopped_at, reason, silence = arm.last_stop_t, arm.last_stop_reason, arm.watchdog_silence_s
+    assert reason == "RTDE watchdog" and stopped_at is not None and silence is not None
+    assert stopped_at - silence >= silent_from_s - 1.0 / _TEST_WATCHDOG_HZ  # fed until the host went away
+    cycle = 1.0 / double.frequency_hz
+    assert 1.0 / _TEST_WATCHDOG_HZ < silence <= 1.0 / _TEST_WATCHDOG_HZ + 2 * cycle
     assert not double.program_running
+
+
+def test_watchdog_stops_the_arm_when_the_host_socket_closes(double: URControllerDouble) -> None:
+    layout = cp.ProgramLayout(24, _TEST_WATCHDOG_HZ)
+    sock, recipe = _raw_program_client(double, layout)
+    package = [c.encode(c.DataPackage(recipe.recipe_id, recipe.pack([0, 0] + [0.0] * 8)))]
+    closed = threading.Event()
+
+    def feed() -> None:  # the host keeps its inputs fresh, as the driver does, until its socket closes
+        while not closed.wait(0.02):
+            try:
+                sock.sendall(package[-1])  # type: ignore[attr-defined]
+            except OSError:
+                return
+
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+    try:
+        assert _wait_until(lambda: double.program_running, 5)
+        target = double.tcp_pose.translated([0.0, 0.0, -0.2])
+        package.append(c.encode(c.DataPackage(recipe.recipe_id,
+                                              recipe.pack([cp.CMD_MOVEL, 1, *target.as_list(), 1.0, 0.05]))))
+        assert _wait_until(lambda: float(np.linalg.norm(double.tcp_speed[:3])) > 0.049, 30)
+        assert double.program_running, "the watchdog tripped while the host was feeding it"
+    finally:
+        closed.set()
+        feeder.join(5)
+    with double.arm.lock:
+        closed_at = double.arm.t
+    sock.close()  # type: ignore[attr-defined]
+    _assert_the_watchdog_stopped_the_program(double, closed_at)
 
 
 _CHILD = """
 import sys, time
 from pcnl_rig.drivers.ur.ur5 import UR5
 ur = UR5("127.0.0.1", rtde_port={rtde}, dashboard_port={dash}, secondary_port={sec}, frequency_hz=500.0,
-         watchdog_min_hz=10.0)
+         watchdog_min_hz={hz})
 ur.connect()
 ur.insert(0.2, 0.05, 1.0, wait=False)
 print("moving", flush=True)
@@ -221,22 +255,22 @@ time.sleep(60)
 
 
 def test_watchdog_stops_the_arm_when_the_client_process_is_killed(double: URControllerDouble) -> None:
-    code = _CHILD.format(rtde=double.rtde_port, dash=double.dashboard_port, sec=double.secondary_port)
+    code = _CHILD.format(rtde=double.rtde_port, dash=double.dashboard_port, sec=double.secondary_port,
+                         hz=_TEST_WATCHDOG_HZ)
     child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:
         assert child.stdout is not None
         assert child.stdout.readline().strip() == "moving"
-        assert _wait_until(lambda: float(np.linalg.norm(double.tcp_speed[:3])) > 0.049, 5)
-        t0 = time.monotonic()
+        assert _wait_until(lambda: float(np.linalg.norm(double.tcp_speed[:3])) > 0.049, 30)
+        assert double.program_running, "the watchdog tripped while the driver was feeding it"
+        with double.arm.lock:
+            killed_at = double.arm.t
         child.kill()
         child.wait(5)
-        assert _wait_until(lambda: not double.is_moving, 5)
-        elapsed = time.monotonic() - t0
     finally:
         child.kill()
         child.wait(5)
-    assert elapsed < 0.1 + 0.025 + 0.3
-    assert not double.program_running
+    _assert_the_watchdog_stopped_the_program(double, killed_at)
 
 
 def test_protective_stop_is_detected_reported_and_recovered(ur5: UR5, double: URControllerDouble) -> None:
@@ -401,7 +435,8 @@ def test_emergency_stop_during_a_move_is_reported() -> None:
         threading.Timer(0.3, d.inject_emergency_stop).start()
         with pytest.raises(DeviceFault, match="emergency stop"):
             ur.insert(0.05, 0.01, 0.5)
-        assert not d.is_moving
+        # Reported from the first emergency-stopped state, while the arm still ramps down (a category 1 stop).
+        assert _wait_until(lambda: not d.is_moving, 30)
         assert ur.latest_state is not None and ur.latest_state.emergency_stopped
         with pytest.raises(DeviceFault, match="not a protective stop"):
             ur.recover_protective_stop()

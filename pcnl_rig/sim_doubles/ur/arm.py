@@ -108,6 +108,11 @@ class SimArm:
         self._pose: Pose | None = None
         #: Why the last program was stopped from outside (watchdog, dashboard stop, protective stop, …).
         self.last_stop_reason: str | None = None
+        #: When it was stopped (controller time, s): tests time the watchdog on the controller's clock with it.
+        self.last_stop_t: float | None = None
+        #: How long the watched input had gone without an update when the RTDE watchdog last fired (controller s;
+        #: the double's own stalls forgiven).
+        self.watchdog_silence_s: float | None = None
 
     # --- what the outputs report -------------------------------------------------------------------------------
 
@@ -270,6 +275,7 @@ class SimArm:
         if self.program is not None:
             self.say(f"Program {self.program.name} stopped: {why}", LEVEL_INFO)
             self.last_stop_reason = why
+            self.last_stop_t = self.t
         self.program = None
         self.paused = False
         self.watchdog = None
@@ -366,6 +372,7 @@ class SimArm:
         if self.t - last > 1.0 / min_hz:
             if action == "ignore":
                 return
+            self.watchdog_silence_s = self.t - last
             self.say(f"RTDE input watchdog: {name} not updated at {min_hz} Hz; program {action}ped", LEVEL_WARNING,
                      "RTDE")
             if action == "pause":
