@@ -191,6 +191,13 @@ def _raw_program_client(d: URControllerDouble, layout: cp.ProgramLayout) -> tupl
     return s, recipe
 
 
+def _program_ready(d: URControllerDouble, layout: cp.ProgramLayout, seq: int) -> bool:
+    """The control program reports ready in its output registers and has taken ``seq`` as its last command."""
+    with d.arm.lock:
+        b = layout.register_base
+        return d.arm.program is not None and d.arm.output_ints[b] == cp.STATE_READY and d.arm.output_ints[b + 1] == seq
+
+
 #: The watchdog rate of the two tests below: 2 Hz, so that only a host silent for 0.5 s trips it early. At the
 #: driver's 10 Hz a loaded test machine once held the bare client 0.1 s between the program's start and its first
 #: command, and the watchdog rightly stopped the program before the arm moved.
@@ -227,7 +234,10 @@ def test_watchdog_stops_the_arm_when_the_host_socket_closes(double: URController
     feeder = threading.Thread(target=feed, daemon=True)
     feeder.start()
     try:
-        assert _wait_until(lambda: double.program_running, 5)
+        # The program takes the sequence register's value at its start as "no new command": a command sent before
+        # it reports ready may become that baseline and never run (a quiet pass once lost this race). Wait for the
+        # ready state and its acknowledgement of sequence 0, as the driver does.
+        assert _wait_until(lambda: _program_ready(double, layout, 0), 5)
         target = double.tcp_pose.translated([0.0, 0.0, -0.2])
         package.append(c.encode(c.DataPackage(recipe.recipe_id,
                                               recipe.pack([cp.CMD_MOVEL, 1, *target.as_list(), 1.0, 0.05]))))
