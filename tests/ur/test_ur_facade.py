@@ -252,6 +252,51 @@ def test_watchdog_stops_the_arm_when_the_host_socket_closes(double: URController
     _assert_the_watchdog_stopped_the_program(double, closed_at)
 
 
+
+def test_a_command_left_in_the_registers_when_the_program_starts_is_not_run(double: URControllerDouble) -> None:
+    """The program takes the sequence register's value at its start as "nothing new": a command written before it
+    ran (a crashed host's last move, or one sent before the program reported ready) must not move the arm."""
+    layout = cp.ProgramLayout(24, _TEST_WATCHDOG_HZ)
+    base = layout.register_base
+    release = threading.Event()
+    closed = threading.Event()
+    sock: object = None
+    try:
+        assert double.hold_off(release).wait(30)  # the program is accepted but its first cycle cannot run yet
+        sock, recipe = _raw_program_client(double, layout)
+        assert _wait_until(lambda: double.program_running, 30)
+        start = double.tcp_pose
+        target = start.translated([0.0, 0.0, -0.2])
+        package = c.encode(c.DataPackage(recipe.recipe_id,
+                                         recipe.pack([cp.CMD_MOVEL, 1, *target.as_list(), 1.0, 0.05])))
+        sock.sendall(package)  # type: ignore[attr-defined]
+        assert _wait_until(lambda: double.arm.input_ints[base + 1] == 1, 30)
+        assert not _program_ready(double, layout, 0)
+        release.set()
+
+        def feed() -> None:  # keep the watchdog fed with the same (old) command
+            while not closed.wait(0.02):
+                try:
+                    sock.sendall(package)  # type: ignore[attr-defined]
+                except OSError:
+                    return
+
+        threading.Thread(target=feed, daemon=True).start()
+        assert _wait_until(lambda: _program_ready(double, layout, 1) or double.is_moving, 30)
+        with double.arm.lock:
+            started_at = double.arm.t
+        assert _wait_until(lambda: double.arm.t >= started_at + 0.3 or double.is_moving, 30)  # controller's clock
+        with double.arm.lock:
+            assert not double.arm.moving and not np.any(double.arm.speed)
+            assert double.arm.program is not None and double.arm.output_ints[base] == cp.STATE_READY
+        moved_mm = 1000 * float(np.linalg.norm(np.subtract(double.tcp_pose.as_list()[:3], start.as_list()[:3])))
+        assert moved_mm < 1e-6, f"the arm moved {moved_mm:.3f} mm on a command written before the program ran"
+    finally:
+        release.set()
+        closed.set()
+        if sock is not None:
+            sock.close()  # type: ignore[attr-defined]
+
 _CHILD = """
 import sys, time
 from pcnl_rig.drivers.ur.ur5 import UR5
