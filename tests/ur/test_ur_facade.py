@@ -198,6 +198,21 @@ def _program_ready(d: URControllerDouble, layout: cp.ProgramLayout, seq: int) ->
         return d.arm.program is not None and d.arm.output_ints[b] == cp.STATE_READY and d.arm.output_ints[b + 1] == seq
 
 
+def _keep_feeding(sock: object, packages: list[bytes], stop: threading.Event) -> threading.Thread:
+    """Send the newest of ``packages`` every 20 ms until ``stop`` or the socket closes: the host keeps its inputs (the
+    watchdog's food) fresh, as the driver does."""
+    def feed() -> None:
+        while not stop.wait(0.02):
+            try:
+                sock.sendall(packages[-1])  # type: ignore[attr-defined]
+            except OSError:
+                return
+
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+    return feeder
+
+
 #: The watchdog rate of the two tests below: 2 Hz, so that only a host silent for 0.5 s trips it early. At the
 #: driver's 10 Hz a loaded test machine once held the bare client 0.1 s between the program's start and its first
 #: command, and the watchdog rightly stopped the program before the arm moved.
@@ -223,16 +238,7 @@ def test_watchdog_stops_the_arm_when_the_host_socket_closes(double: URController
     sock, recipe = _raw_program_client(double, layout)
     package = [c.encode(c.DataPackage(recipe.recipe_id, recipe.pack([0, 0] + [0.0] * 8)))]
     closed = threading.Event()
-
-    def feed() -> None:  # the host keeps its inputs fresh, as the driver does, until its socket closes
-        while not closed.wait(0.02):
-            try:
-                sock.sendall(package[-1])  # type: ignore[attr-defined]
-            except OSError:
-                return
-
-    feeder = threading.Thread(target=feed, daemon=True)
-    feeder.start()
+    feeder = _keep_feeding(sock, package, closed)
     try:
         # The program takes the sequence register's value at its start as "no new command": a command sent before
         # it reports ready may become that baseline and never run (a quiet pass once lost this race). Wait for the
@@ -250,7 +256,6 @@ def test_watchdog_stops_the_arm_when_the_host_socket_closes(double: URController
         closed_at = double.arm.t
     sock.close()  # type: ignore[attr-defined]
     _assert_the_watchdog_stopped_the_program(double, closed_at)
-
 
 
 def test_a_command_left_in_the_registers_when_the_program_starts_is_not_run(double: URControllerDouble) -> None:
@@ -273,15 +278,7 @@ def test_a_command_left_in_the_registers_when_the_program_starts_is_not_run(doub
         assert _wait_until(lambda: double.arm.input_ints[base + 1] == 1, 30)
         assert not _program_ready(double, layout, 0)
         release.set()
-
-        def feed() -> None:  # keep the watchdog fed with the same (old) command
-            while not closed.wait(0.02):
-                try:
-                    sock.sendall(package)  # type: ignore[attr-defined]
-                except OSError:
-                    return
-
-        threading.Thread(target=feed, daemon=True).start()
+        _keep_feeding(sock, [package], closed)  # the watchdog fed with the same (old) command
         assert _wait_until(lambda: _program_ready(double, layout, 1) or double.is_moving, 30)
         with double.arm.lock:
             started_at = double.arm.t
@@ -296,6 +293,7 @@ def test_a_command_left_in_the_registers_when_the_program_starts_is_not_run(doub
         closed.set()
         if sock is not None:
             sock.close()  # type: ignore[attr-defined]
+
 
 _CHILD = """
 import sys, time
