@@ -22,7 +22,14 @@ from pcnl_rig.config import FT300Config, RigConfig, rig_from_dict
 from pcnl_rig.drivers.ft300 import FT300, LinkState, SensorChangedEvent, StallEvent
 from pcnl_rig.drivers.ft300.port_probe import adapter_ports, find_ft300_port
 from pcnl_rig.drivers.ft300.serial_backend import SerialBackend
-from pcnl_rig.drivers.ft300.timing import DEFAULT_STALL_S, SENSOR_PERIOD_NS, Backoff, burst_stamps
+from pcnl_rig.drivers.ft300.timing import (
+    DEFAULT_STALL_S,
+    MAX_FOLLOW_ON_HOLE_NS,
+    SENSOR_PERIOD_NS,
+    Backoff,
+    burst_stamps,
+    follow_on_stamps,
+)
 from pcnl_rig.drivers.ft300.urcap_backend import UrcapBackend
 from pcnl_rig.errors import DeviceFault, ProtocolError, RigConnectionError, RigError, RigTimeoutError
 from pcnl_rig.records import Wrench, WrenchSample
@@ -122,6 +129,64 @@ def test_burst_stamps_go_back_at_the_sensor_cadence() -> None:
     edge = burst_stamps(arrival, previous_ns=arrival - 4 * SENSOR_PERIOD_NS, n=5)
     assert edge[0] > arrival - 4 * SENSOR_PERIOD_NS and edge[-1] == arrival
     assert all(b > a for a, b in itertools.pairwise(edge))
+
+
+def test_a_burst_held_on_its_way_follows_on_from_the_frame_before_it() -> None:
+    previous, period = 10_000_000_000, SENSOR_PERIOD_NS
+    # Two frames sampled 10 and 20 ms after the previous one, held on their way and read together at +50 ms: from
+    # their arrival they would be placed at +40 and +50 ms, a 30 ms hole the sensor never left.
+    arrival = previous + 50_000_000
+    assert burst_stamps(arrival, previous, 2) == [arrival - period, arrival]
+    assert follow_on_stamps(arrival, previous, 2) == [previous + period, previous + 2 * period]
+    # A frame on time (within half a period of its slot) is stamped from its arrival: no hole to fill.
+    assert follow_on_stamps(previous + period + period // 2, previous, 1) is None
+    # Frames that came faster than 100 Hz leave no hole either (burst_stamps spreads them).
+    assert follow_on_stamps(previous + 20_000_000, previous, 5) is None
+    # A hole as long as a stall is a stall: the stamps start again from the arrival.
+    assert follow_on_stamps(previous + period + MAX_FOLLOW_ON_HOLE_NS, previous, 1) == [previous + period]
+    assert follow_on_stamps(previous + period + MAX_FOLLOW_ON_HOLE_NS + 1, previous, 1) is None
+
+
+class _WriterHeldTwice:
+    """A constant wrench whose readings, once armed, hold the double's writer thread twice: 50 ms on one frame, then
+    30 ms on the first frame of the backlog after it, as a busy machine holds a sensor's writer.  The frames then
+    reach the reader late and in pieces (the first alone, the backlog after), each piece's newest frame stale."""
+
+    def __init__(self) -> None:
+        self.armed = threading.Event()
+        self.done = threading.Event()
+        self.holds_s = [0.05, 0.03]
+        self.held_at_ns: list[int] = []
+
+    def wrench_at(self, t_mono_ns: int) -> Wrench:
+        if self.armed.is_set() and self.holds_s:
+            self.held_at_ns.append(t_mono_ns)
+            time.sleep(self.holds_s.pop(0))  # the injected fault: what a busy machine does to the writer
+            if not self.holds_s:
+                self.done.set()
+        return TRUE
+
+
+def test_frames_held_on_their_way_leave_no_hole_in_the_stamps(collector: Collector) -> None:
+    # Found in a loaded run: a 160 mm/s needle crossed the 5 mm first-contact window in such a hole (two frames'
+    # stamps pushed 20 ms late, the window left empty).  The sensor sampled every 10 ms; so must the stamps say.
+    source = _WriterHeldTwice()
+    with FT300Double(source, seed=21, urcap=False) as double, FT300.serial(double.port_path) as ft:
+        ft.subscribe(collector)
+        ft.start_stream()
+        assert collector.wait_count(20)
+        source.armed.set()
+        assert source.done.wait(30.0)
+        after = len(collector.samples) + 20
+        assert collector.wait_count(after)
+        assert ft.counters.bytes_skipped == 0
+    held = source.held_at_ns[0]
+    stamps = [s.t_mono_ns for s in collector.samples if held - 50_000_000 <= s.t_mono_ns <= held + 250_000_000]
+    gaps_ms = [(b - a) / 1e6 for a, b in itertools.pairwise(stamps)]
+    # Stamped from their arrival the held frames leave 40–60 ms holes; following on, the stamps keep the cadence
+    # (an unheld frame arrives at most half a period late before it is placed from its arrival).
+    assert max(gaps_ms) < 25.0, gaps_ms
+    assert all(g > 0 for g in gaps_ms)
 
 
 def test_reconnect_backoff_doubles_up_to_its_maximum() -> None:

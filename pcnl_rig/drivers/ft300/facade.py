@@ -1,7 +1,8 @@
 """The FT300 facade: one object the experiment uses, whatever the link (serial line or URCap sockets).
 
 It owns the public behaviour once for every backend: a reader thread that stamps each sample with host monotonic time
-(a burst read at once is spread back at the sensor's 100 Hz, see :func:`.timing.burst_stamps`) and hands it to
+(a burst read at once is spread back at the sensor's 100 Hz, see :func:`.timing.burst_stamps`; one held on its way
+follows on from the frame before it, see :func:`.timing.follow_on_stamps`) and hands it to
 subscribers and queues, software zeroing, stall detection, bounded reconnection after an unplug, and a bounded
 close.  The link is used by one thread at a time: the reader while it runs, the caller only once it has ended.
 """
@@ -20,7 +21,13 @@ from typing import TYPE_CHECKING
 from pcnl_rig.drivers.ft300.backend import FT300Backend
 from pcnl_rig.drivers.ft300.events import FT300Counters, LinkState, SensorChangedEvent, StallEvent
 from pcnl_rig.drivers.ft300.identity import FT300Identity
-from pcnl_rig.drivers.ft300.timing import DEFAULT_STALL_S, Backoff, burst_stamps
+from pcnl_rig.drivers.ft300.timing import (
+    DEFAULT_STALL_S,
+    MAX_FOLLOW_ON_SPAN_NS,
+    Backoff,
+    burst_stamps,
+    follow_on_stamps,
+)
 from pcnl_rig.errors import RigConnectionError, RigError, RigTimeoutError
 from pcnl_rig.records import Wrench, WrenchSample
 from pcnl_rig.timebase import monotonic_ns
@@ -81,6 +88,9 @@ class FT300:
         self._latest: WrenchSample | None = None
         self._last_sample_ns = 0  # arrival of the last valid data (stall detection)
         self._last_stamp_ns = 0  # stamp of the last sample delivered (stamps are monotonic)
+        self._follows_on = False  # the next frames come straight after the last stamped one (see follow_on_stamps)
+        self._anchored_ns = 0  # the last stamp taken from an arrival
+        self._skipped_at_last_read = 0
         self._stalled = False
         self._stream_wanted = False  # start_stream() was called and stop_stream() not yet
         self._counts = {f.name: 0 for f in fields(FT300Counters)}
@@ -218,6 +228,7 @@ class FT300:
         now = monotonic_ns()
         self._last_sample_ns = now
         self._last_stamp_ns = max(self._last_stamp_ns, now)  # no frame predates the stream's start
+        self._follows_on = False
         self._stalled = False
         self._stream_wanted = True
         self._state = LinkState.STREAMING
@@ -442,8 +453,17 @@ class FT300:
                 self._set_stalled(True, now, f"no valid frame for {self.stall_timeout_s * 1000:.0f} ms")
 
     def _deliver_burst(self, arrival_ns: int, wrenches: list[Wrench]) -> None:
-        stamps = burst_stamps(arrival_ns, self._last_stamp_ns, len(wrenches))
+        skipped = self.backend.counters().get("bytes_skipped", 0)  # damaged bytes: frames may be lost in between
+        stamps = None
+        if (self._follows_on and skipped == self._skipped_at_last_read
+                and arrival_ns - self._anchored_ns < MAX_FOLLOW_ON_SPAN_NS):
+            stamps = follow_on_stamps(arrival_ns, self._last_stamp_ns, len(wrenches))
+        if stamps is None:
+            stamps = burst_stamps(arrival_ns, self._last_stamp_ns, len(wrenches))
+            self._anchored_ns = stamps[-1]
         self._last_stamp_ns = stamps[-1]
+        self._skipped_at_last_read = skipped
+        self._follows_on = True
         for t, w in zip(stamps, wrenches, strict=True):
             self._deliver(WrenchSample(t, w))
 
@@ -461,6 +481,7 @@ class FT300:
         self._stalled = stalled
         age = (now - self._last_sample_ns) / 1e9 if age_s is None else age_s
         if stalled:
+            self._follows_on = False  # frames after a stall start the stamps again from their arrival
             self._counts["stalls"] += 1
             log.warning("FT300 on %s stalled: %s", self.backend.address, reason)
         else:
@@ -511,6 +532,7 @@ class FT300:
                 self._adopt_identity(identity)
                 self._last_sample_ns = monotonic_ns()
                 self._last_stamp_ns = max(self._last_stamp_ns, self._last_sample_ns)
+                self._follows_on = False
                 self._state = LinkState.STREAMING
                 self._counts["reconnects"] += 1
                 log.warning("FT300 reconnected on %s after %d attempt(s)", self.backend.address,

@@ -38,6 +38,33 @@ def burst_stamps(arrival_ns: int, previous_ns: int, n: int, period_ns: int = SEN
     return [arrival_ns - (n - 1 - i) * step for i in range(n)]
 
 
+#: The longest hole, beyond one period, that a burst following on from the previous frame may fill: a longer one is
+#: a stall (the same 0.25 s), and the stamps start again from the arrival.
+MAX_FOLLOW_ON_HOLE_NS = int(DEFAULT_STALL_S * 1e9)
+#: How long stamps may follow on from each other before one is taken from an arrival again.  Bounds what a sensor
+#: clock that runs slow of 100 Hz can add up (100 ppm: 0.1 ms in a second) while the stamps follow the cadence.
+MAX_FOLLOW_ON_SPAN_NS = 1_000_000_000
+
+
+def follow_on_stamps(arrival_ns: int, previous_ns: int, n: int, period_ns: int = SENSOR_PERIOD_NS) -> list[int] | None:
+    """Stamps for a burst that comes straight after the previous frame, placed at the sensor's cadence from it.
+
+    Only for frames the caller knows follow on (no byte skipped since the previous frame, no restart): the sensor
+    never pauses, so when :func:`burst_stamps` would leave a hole after the previous stamp (more than half a
+    period, at most :data:`MAX_FOLLOW_ON_HOLE_NS`), the burst was held on its way (a USB adapter's latency timer, a
+    busy host, the simulated sensor's own writer thread) and its frames were sampled a period apart right after the
+    previous one.  Stamped from the arrival instead, its first frames would be placed the whole delay late and a
+    record taken at speed would have a hole before them (a 160 mm/s needle crossed the 5 mm first-contact window in
+    such a hole).  None when there is no such hole: stamp from the arrival.  Never later than the arrival.
+    """
+    if n <= 0:
+        return None
+    hole = (arrival_ns - (n - 1) * period_ns) - previous_ns - period_ns
+    if not period_ns // 2 < hole <= MAX_FOLLOW_ON_HOLE_NS:
+        return None
+    return [previous_ns + (i + 1) * period_ns for i in range(n)]
+
+
 class Backoff:
     """Reconnection delays: ``first_s``, doubling up to ``max_s``."""
 
