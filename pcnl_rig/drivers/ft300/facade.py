@@ -88,8 +88,8 @@ class FT300:
         self._latest: WrenchSample | None = None
         self._last_sample_ns = 0  # arrival of the last valid data (stall detection)
         self._last_stamp_ns = 0  # stamp of the last sample delivered (stamps are monotonic)
-        self._follows_on = False  # the next frames come straight after the last stamped one (see follow_on_stamps)
-        self._anchored_ns = 0  # the last stamp taken from an arrival
+        # The last stamp taken from an arrival; 0 when the stream (re)started or stalled, so that nothing follows on.
+        self._anchored_ns = 0
         self._skipped_at_last_read = 0
         self._stalled = False
         self._stream_wanted = False  # start_stream() was called and stop_stream() not yet
@@ -228,7 +228,7 @@ class FT300:
         now = monotonic_ns()
         self._last_sample_ns = now
         self._last_stamp_ns = max(self._last_stamp_ns, now)  # no frame predates the stream's start
-        self._follows_on = False
+        self._anchored_ns = 0
         self._stalled = False
         self._stream_wanted = True
         self._state = LinkState.STREAMING
@@ -455,15 +455,13 @@ class FT300:
     def _deliver_burst(self, arrival_ns: int, wrenches: list[Wrench]) -> None:
         skipped = self.backend.counters().get("bytes_skipped", 0)  # damaged bytes: frames may be lost in between
         stamps = None
-        if (self._follows_on and skipped == self._skipped_at_last_read
-                and arrival_ns - self._anchored_ns < MAX_FOLLOW_ON_SPAN_NS):
+        if skipped == self._skipped_at_last_read and arrival_ns - self._anchored_ns < MAX_FOLLOW_ON_SPAN_NS:
             stamps = follow_on_stamps(arrival_ns, self._last_stamp_ns, len(wrenches))
         if stamps is None:
             stamps = burst_stamps(arrival_ns, self._last_stamp_ns, len(wrenches))
             self._anchored_ns = stamps[-1]
         self._last_stamp_ns = stamps[-1]
         self._skipped_at_last_read = skipped
-        self._follows_on = True
         for t, w in zip(stamps, wrenches, strict=True):
             self._deliver(WrenchSample(t, w))
 
@@ -481,7 +479,7 @@ class FT300:
         self._stalled = stalled
         age = (now - self._last_sample_ns) / 1e9 if age_s is None else age_s
         if stalled:
-            self._follows_on = False  # frames after a stall start the stamps again from their arrival
+            self._anchored_ns = 0  # frames after a stall start the stamps again from their arrival
             self._counts["stalls"] += 1
             log.warning("FT300 on %s stalled: %s", self.backend.address, reason)
         else:
@@ -532,7 +530,7 @@ class FT300:
                 self._adopt_identity(identity)
                 self._last_sample_ns = monotonic_ns()
                 self._last_stamp_ns = max(self._last_stamp_ns, self._last_sample_ns)
-                self._follows_on = False
+                self._anchored_ns = 0
                 self._state = LinkState.STREAMING
                 self._counts["reconnects"] += 1
                 log.warning("FT300 reconnected on %s after %d attempt(s)", self.backend.address,
