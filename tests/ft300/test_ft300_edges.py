@@ -20,6 +20,8 @@ from serial.tools.list_ports_common import ListPortInfo
 
 from pcnl_rig.config import FT300Config, RigConfig, rig_from_dict
 from pcnl_rig.drivers.ft300 import FT300, LinkState, SensorChangedEvent, StallEvent
+from pcnl_rig.drivers.ft300.backend import FT300Backend
+from pcnl_rig.drivers.ft300.identity import FT300Identity
 from pcnl_rig.drivers.ft300.port_probe import adapter_ports, find_ft300_port
 from pcnl_rig.drivers.ft300.serial_backend import SerialBackend
 from pcnl_rig.drivers.ft300.timing import (
@@ -145,6 +147,67 @@ def test_a_burst_held_on_its_way_follows_on_from_the_frame_before_it() -> None:
     # A hole as long as a stall is a stall: the stamps start again from the arrival.
     assert follow_on_stamps(previous + period + MAX_FOLLOW_ON_HOLE_NS, previous, 1) == [previous + period]
     assert follow_on_stamps(previous + period + MAX_FOLLOW_ON_HOLE_NS + 1, previous, 1) is None
+
+
+class _NoLink(FT300Backend):
+    """A backend with no line behind it, for the facade's stamping rule alone: only its counters are read."""
+
+    address = "nowhere"
+
+    def __init__(self) -> None:
+        self.bytes_skipped = 0
+
+    def connect(self) -> None: ...
+    def read_identity(self) -> FT300Identity:
+        raise RigConnectionError("no line")
+    def start_stream(self) -> None: ...
+    def read_wrenches(self, timeout_s: float) -> list[Wrench]:
+        return []
+    def stop_stream(self, timeout_s: float) -> None: ...
+    def disconnect(self) -> None: ...
+    def counters(self) -> dict[str, int]:
+        return {"bytes_skipped": self.bytes_skipped}
+
+
+def test_a_burst_after_damaged_bytes_or_a_long_follow_on_is_stamped_from_its_arrival(collector: Collector) -> None:
+    # The follow-on rule may only fill a hole the sensor never left.  Damaged bytes since the previous frame mean a
+    # frame may be lost in that hole (it was sampled, its slot is taken): following on would place the next frames
+    # a period early.  And after 1 s of following on, the next stamps come from an arrival again, so a sensor clock
+    # slower than 100 Hz cannot pull the stamps away from the host's.  Arrival times are given, not read: the rule
+    # alone, deterministic on any machine (the wire-level hold is in the test below).
+    backend = _NoLink()
+    ft = FT300(backend)
+    ft.subscribe(collector)
+    period, t0 = SENSOR_PERIOD_NS, 10_000_000_000
+
+    def burst(arrival_ns: int, n: int) -> list[int]:
+        before = len(collector.samples)
+        ft._deliver_burst(arrival_ns, [TRUE] * n)
+        return [s.t_mono_ns for s in collector.samples[before:]]
+
+    assert burst(t0, 1) == [t0]  # the first frame is stamped from its arrival
+    # Two frames held 10 ms on their way, no byte damaged: they follow on from the frame before.
+    assert burst(t0 + 40_000_000, 2) == [t0 + period, t0 + 2 * period]
+    # The next frame is damaged on the line (skipped), the two after it held 10 ms: stamped from their arrival,
+    # leaving the lost frame's slot empty, not placed in it.
+    last = t0 + 2 * period
+    backend.bytes_skipped += 23
+    assert burst(last + 40_000_000, 2) == [last + 30_000_000, last + 40_000_000]
+    # With no byte damaged since, following on resumes.
+    last += 40_000_000
+    assert burst(last + 30_000_000, 1) == [last + period]
+    last += period
+    # Held bursts that follow on for a second of arrivals: the one that reaches past the second is stamped from its
+    # arrival again, though it too would fill a hole.
+    anchor = last - period  # the last stamp taken from an arrival
+    while True:
+        arrival = last + 2 * period + period // 2  # one frame, held 15 ms: a hole to fill
+        stamps = burst(arrival, 1)
+        if arrival - anchor >= 1_000_000_000:
+            assert stamps == [arrival]
+            break
+        assert stamps == [last + period]
+        last = stamps[0]
 
 
 class _WriterHeldTwice:
