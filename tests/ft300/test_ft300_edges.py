@@ -27,6 +27,7 @@ from pcnl_rig.drivers.ft300.serial_backend import SerialBackend
 from pcnl_rig.drivers.ft300.timing import (
     DEFAULT_STALL_S,
     MAX_FOLLOW_ON_HOLE_NS,
+    MAX_FOLLOW_ON_SPAN_NS,
     SENSOR_PERIOD_NS,
     Backoff,
     burst_stamps,
@@ -203,7 +204,7 @@ def test_a_burst_after_damaged_bytes_or_a_long_follow_on_is_stamped_from_its_arr
     while True:
         arrival = last + 2 * period + period // 2  # one frame, held 15 ms: a hole to fill
         stamps = burst(arrival, 1)
-        if arrival - anchor >= 1_000_000_000:
+        if arrival - anchor >= MAX_FOLLOW_ON_SPAN_NS:
             assert stamps == [arrival]
             break
         assert stamps == [last + period]
