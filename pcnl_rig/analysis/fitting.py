@@ -130,15 +130,18 @@ class _Block:
 class _Problem:
     """Parameter vector layout and residuals of the joint fit."""
 
-    def __init__(self, blocks: list[_Block], n_runs: int, multi_speed: bool, has_retraction: bool) -> None:
+    def __init__(self, blocks: list[_Block], n_runs: int, multi_speed: bool, has_retraction: bool,
+                 linear_loading: bool = False, retract_speeds: bool | None = None) -> None:
         self.blocks = blocks
         self.n_runs = n_runs
-        names = ["a1_n_per_mm", "a2_n_per_mm2", "cutting_force_n", "friction_n_per_mm"]
+        names = ["a1_n_per_mm", "cutting_force_n", "friction_n_per_mm"]
+        if not linear_loading:
+            names.insert(1, "a2_n_per_mm2")
         if multi_speed:
             names.append("damping_n_s_per_mm2")
         if has_retraction:
             names.append("retract_friction_n_per_mm")
-            if multi_speed:
+            if multi_speed if retract_speeds is None else retract_speeds:
                 names.append("retract_damping_n_s_per_mm2")
         self.names = names
         self.idx = {n: i for i, n in enumerate(names)}
@@ -213,6 +216,13 @@ def _thin(idx: np.ndarray) -> np.ndarray:
     return idx[::step] if step > 1 else idx
 
 
+#: The retraction enters the fit once the tip has come back this far from its deepest point (mm): over the first
+#: millimetres the shaft's friction turns from holding the needle in to resisting its withdrawal (static friction,
+#: the tissue's shear, the arm accelerating), a transition the Coulomb structure does not have; fitted, it pulled a
+#: one-run gel fit's retraction friction to 0 against the 0.026 N/mm the record shows at depth.
+RETRACTION_REVERSAL_MM = 3.0
+
+
 def _blocks(data: list[_RunData], lead_mm: float, retraction_unpunctured: bool = False) -> list[_Block]:
     """:param retraction_unpunctured: fit the retraction of runs without a detected puncture too (when no run has
         one: the drop hid in the noise, the shaft was still in the tissue)."""
@@ -221,20 +231,35 @@ def _blocks(data: list[_RunData], lead_mm: float, retraction_unpunctured: bool =
         tr = d.trace
         speed = np.abs(tr.velocity_mm_s)
         w = _thin(_contact_window(d, lead_mm))
-        out.append(_Block("contact", i, tr.depth_mm[w], speed[w], d.force[w]))
+        if w.size:  # a puncture found before a late (threshold-detected) contact leaves no loading samples
+            out.append(_Block("contact", i, tr.depth_mm[w], speed[w], d.force[w]))
         if d.seg.first_puncture is None and not retraction_unpunctured:
             continue
         m = _thin(np.flatnonzero(d.seg.mask(Phase.ADVANCE)))
         if m.size > 10:
             out.append(_Block("advance", i, tr.depth_mm[m], speed[m], d.force[m]))
-        m = _thin(np.flatnonzero(d.seg.mask(Phase.RETRACTION) & (tr.depth_mm > d.seg.contact_depth_mm - lead_mm)))
+        deepest = float(tr.depth_mm[d.seg.insertion_end_index])
+        m = _thin(np.flatnonzero(d.seg.mask(Phase.RETRACTION) & (tr.depth_mm > d.seg.contact_depth_mm - lead_mm)
+                                 & (tr.depth_mm < deepest - RETRACTION_REVERSAL_MM)))
         if m.size > 10:
             out.append(_Block("retraction", i, tr.depth_mm[m], speed[m], d.force[m]))
     return out
 
 
-def _slow_fraction(blocks: list[_Block], speed: float) -> float:
-    adv = [b.speed for b in blocks if b.stage == "advance"]
+def _spans_speeds(blocks: list[_Block], stage: str) -> bool:
+    """Do the samples of ``stage`` span more than one speed: runs at different speeds, or enough samples slower than
+    the median (an arm accelerating or stopping inside the phase)?"""
+    bl = [b for b in blocks if b.stage == stage and b.speed.size]
+    if not bl:
+        return False
+    medians = np.array([float(np.median(b.speed)) for b in bl])
+    if medians.min() > 0 and medians.max() / medians.min() > _SPEED_SPREAD:
+        return True
+    return _slow_fraction(blocks, float(np.median(medians)), stage) >= _SLOW_FRACTION
+
+
+def _slow_fraction(blocks: list[_Block], speed: float, stage: str = "advance") -> float:
+    adv = [b.speed for b in blocks if b.stage == stage]
     v = np.concatenate(adv) if adv else np.zeros(0)
     return float(np.mean((v < speed / _SPEED_SPREAD) & (v > 0.05 * speed))) if v.size else 0.0
 
@@ -254,7 +279,8 @@ def _initial(problem: _Problem, data: list[_RunData]) -> np.ndarray:
         a = np.concatenate([np.column_stack(cols(x, b.speed)) for x, b in zip(xs, bl, strict=True)])
         coef = np.linalg.lstsq(a, np.concatenate([b.force for b in bl]), rcond=None)[0]
         for name, c in zip(names, coef, strict=True):
-            p[problem.idx[name]] = c
+            if name in problem.idx:
+                p[problem.idx[name]] = c
     return p
 
 
@@ -299,9 +325,14 @@ def fit_okamura(traces: Sequence[NeedleTrace], options: SegmentOptions | None = 
         between-run estimate covers that.
     :raises RigError: when no run has a puncture, or there is too little data.
     """
-    fit = _fit(traces, options, segmentations, lead_mm)
+    segs = list(segmentations) if segmentations is not None else [segment(t, options) for t in traces]
+    if not traces:
+        raise RigError("fit: no runs given")
+    if any(s.first_puncture is None for s in segs):
+        return _bound_and_flag(_fit_profiled(traces, segs, options, lead_mm, jackknife))
+    fit = _fit(traces, options, segs, lead_mm)
     if jackknife and len(traces) >= 3:
-        fit = _widen_by_jackknife(fit, traces, options, segmentations, lead_mm)
+        fit = _widen_by_jackknife(fit, traces, options, segs, lead_mm)
     return _bound_and_flag(fit)
 
 
@@ -332,14 +363,16 @@ def _bound_and_flag(fit: OkamuraFit) -> OkamuraFit:
 
 
 def _widen_by_jackknife(fit: OkamuraFit, traces: Sequence[NeedleTrace], options: SegmentOptions | None,
-                        segmentations: Sequence[Segmentation] | None, lead_mm: float) -> OkamuraFit:
+                        segmentations: Sequence[Segmentation] | None, lead_mm: float,
+                        shared_puncture: bool = False) -> OkamuraFit:
     segs = list(segmentations) if segmentations is not None else [segment(t, options) for t in traces]
     n = len(traces)
     samples: dict[str, list[float]] = {k: [] for k, e in fit.estimates.items() if e.fitted}
     for i in range(n):
         keep = [j for j in range(n) if j != i]
         try:
-            sub = _fit([traces[j] for j in keep], options, [segs[j] for j in keep], lead_mm)
+            sub = _fit([traces[j] for j in keep], options, [segs[j] for j in keep], lead_mm,
+                       shared_puncture=shared_puncture)
         except RigError:
             return fit  # a run the fit cannot do without (e.g. the only puncture): keep the Jacobian intervals
         for k in samples:
@@ -366,11 +399,31 @@ def _widen_by_jackknife(fit: OkamuraFit, traces: Sequence[NeedleTrace], options:
                       tuple(notes))
 
 
+@dataclass(frozen=True)
+class _FitState:
+    """What a profile needs of a full fit: the contact depths, the phase weights and the velocity-term choice."""
+
+    contact_mm: np.ndarray
+    weights: dict[str, float]
+    multi_speed: bool
+    retract_speeds: bool
+
+
+def _fit_state(traces: Sequence[NeedleTrace], segs: Sequence[Segmentation], lead_mm: float) -> _FitState:
+    out: list[_FitState] = []
+    _fit(traces, None, segs, lead_mm, state_out=out)
+    return out[0]
+
+
 def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
-         segmentations: Sequence[Segmentation] | None, lead_mm: float, *, loading_seen: bool = True) -> OkamuraFit:
-    """The joint fit.  ``loading_seen=False`` (a puncture read at the contact): the loading curve rests on the one or
-    two samples before that puncture, so the stiffness and the contact depths are held where the fit put them when
-    the intervals are computed (the reading places the puncture at the contact; it does not measure either)."""
+         segmentations: Sequence[Segmentation] | None, lead_mm: float, *, shared_puncture: bool = False,
+         state_out: list[_FitState] | None = None) -> OkamuraFit:
+    """The joint fit.
+
+    :param shared_puncture: the runs' punctures are one fitted depth below their contacts (see
+        :func:`_fit_profiled`), not detected one by one: the threshold's interval is the fit's, not between-run.
+    :param state_out: receives the fit's :class:`_FitState`.
+    """
     if not traces:
         raise RigError("fit: no runs given")
     segs = list(segmentations) if segmentations is not None else [segment(t, options) for t in traces]
@@ -398,13 +451,24 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
     elif not multi_speed:
         notes.append(f"all runs at one speed ({speeds.mean():.3g} mm/s): velocity terms b_p, b_n not identifiable, "
                      "fixed at 0 (the friction terms then include the velocity part at that speed)")
-    problem = _Problem(blocks, len(data), multi_speed, has_retr)
+    # With the puncture fitted as one depth for all runs, the loading before it is a few samples per run at the
+    # FT300's 100 Hz (seven at 20 mm/s): a curvature would be fitted to the noise (a2 = −0.73 N/mm² against a1 =
+    # 1.9 N/mm on the gel), so the loading is a straight line there (the gel's springs in series are linear).
+    retract_speeds = multi_speed and _spans_speeds(blocks, "retraction")
+    if multi_speed and has_retr and not retract_speeds:
+        notes.append("every retraction at one speed: the retraction's split between friction and damping is not "
+                     "identifiable; retract_friction_n_per_mm is the retraction's resistance per length at that "
+                     "speed (damping fixed at 0)")
+    problem = _Problem(blocks, len(data), multi_speed, has_retr, linear_loading=shared_puncture,
+                       retract_speeds=retract_speeds)
 
     # Each contact depth may move back from the detected one (detection is late by threshold / stiffness) to the start
     # of its window, never before it, and barely forward: unbounded, a long loading phase lets it wander off the data.
     k = problem.n_shared
     detected = np.array([d.seg.contact_depth_mm for d in data])
-    floor = np.array([b.depth[0] for b in blocks if b.stage == "contact"])
+    first_contact = {b.run: float(b.depth[0]) for b in blocks if b.stage == "contact" and b.depth.size}
+    floor = np.array([min(first_contact.get(i, d.seg.contact_depth_mm), d.seg.contact_depth_mm)
+                      for i, d in enumerate(data)])
     free = np.full(len(data), np.inf)
     # Physical bounds: no negative stiffness, cutting force, friction or damping (a2 may bend either way).
     shared_lo = np.array([-np.inf if n == "a2_n_per_mm2" else 0.0 for n in problem.names])
@@ -420,12 +484,9 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
     if n <= m:
         raise RigError(f"fit: {n} samples for {m} parameters; need more data")
     s2 = float(np.dot(r, r)) / (n - m)
-    if not loading_seen:
-        # Free, a1 and a2 trade against the contact depth on those samples, and the contact depth against the cutting
-        # force in the advance (F = cutting + friction · (depth − contact)): that chain left a gel fit's cutting
-        # force without an interval (NaN for 0.475 N on tests/analysis/data/gel-rig-trial-loaded.csv.gz).
-        jac[:, [problem.idx["a1_n_per_mm"], problem.idx["a2_n_per_mm2"]]] = 0.0
-        jac[:, problem.n_shared:problem.n_shared + problem.n_runs] = 0.0
+    if state_out is not None:
+        state_out.append(_FitState(p[k:k + len(data)].copy(),
+                                   {b.stage: b.weight for b in problem.blocks}, multi_speed, retract_speeds))
     cov = _covariance(jac, s2)
     n_eff = float(sum((b.weight * rms_val) ** 2 * b.depth.size for b in problem.blocks
                       for st, rms_val in rms.items() if st == b.stage))
@@ -445,8 +506,10 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
             estimates[name] = _fixed(0.0 if has_retr else estimates["damping_n_s_per_mm2"].value)
         else:
             estimates[name] = _fixed()
-    estimates.update(_puncture(data, problem, p, cov, dof, notes) if punctured else _no_puncture(data, problem, p,
-                                                                                               estimates))
+    if punctured:
+        estimates.update(_puncture(data, problem, p, cov, dof, notes, shared_puncture))
+    else:
+        estimates.update(_no_puncture(data, problem, p, estimates))
     params = _params_of(estimates)
     if punctured and len(data) > len(punctured):
         notes.append(f"{len(data) - len(punctured)} run(s) without a puncture used for the stiffness phase only")
@@ -458,7 +521,7 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
              "friction_n_per_mm", "damping_n_s_per_mm2", "retract_friction_n_per_mm", "retract_damping_n_s_per_mm2")
     fit = OkamuraFit(params=params, estimates={o: estimates[o] for o in order}, runs=tuple(t.name for t in traces),
                      contact_depths_mm=contact, residual_rms_n=rms, n_samples=counts, notes=tuple(notes))
-    return fit if punctured else _better_with_puncture_at_contact(fit, traces, segs, options, lead_mm)
+    return fit
 
 
 #: Singular values (of the column-scaled Jacobian) below this fraction of the largest are directions the data do not
@@ -489,49 +552,130 @@ def _covariance(jac: np.ndarray, s2: float) -> np.ndarray:
     return cov
 
 
-def _puncture_at_contact(trace: NeedleTrace, seg: Segmentation) -> Segmentation:
-    """``seg`` with a puncture of no drop at its contact: the insertion after it labelled steady advance."""
+def _puncture_at_depth(trace: NeedleTrace, seg: Segmentation, below_contact_mm: float) -> Segmentation:
+    """``seg`` with a puncture of no visible drop ``below_contact_mm`` past its contact: the loading before it, the
+    insertion after it labelled steady advance (a drop hidden in the sensor's noise)."""
     c, end = seg.contact_index, seg.insertion_end_index
+    d = trace.depth_mm
+    past = np.flatnonzero(d[c:end + 1] >= seg.contact_depth_mm + below_contact_mm)
+    i = min(c + (int(past[0]) if past.size else end - c), max(c, end - 2))
     labels = seg.labels.copy()
-    labels[c:c + 2] = str(Phase.PUNCTURE)
-    labels[c + 2:end + 1] = str(Phase.ADVANCE)
-    event = PunctureEvent(index=c, t_s=float(trace.t_s[c]), depth_mm=seg.contact_depth_mm, force_n=0.0, drop_n=0.0,
-                          trough_index=c + 1)
+    labels[c:i] = str(Phase.CONTACT)
+    labels[i:i + 2] = str(Phase.PUNCTURE)
+    labels[i + 2:end + 1] = str(Phase.ADVANCE)
+    event = PunctureEvent(index=i, t_s=float(trace.t_s[i]), depth_mm=float(d[i]), force_n=float("nan"), drop_n=0.0,
+                          trough_index=i + 1)
     return replace(seg, labels=labels, punctures=(event,))
 
 
-def _sum_squares(fit: OkamuraFit) -> float:
-    return sum(r * r * fit.n_samples.get(stage, 0) for stage, r in fit.residual_rms_n.items())
+#: Δχ² of a 95 % profile interval for one parameter (χ² with one degree of freedom).
+_PROFILE_CHI2 = float(stats.chi2.ppf(0.95, 1))
+#: The profiled puncture depth is not placed closer than this to the deepest point of the shortest stroke (mm): the
+#: advance after it must hold enough samples for cutting force and friction.
+_PROFILE_TAIL_MM = 3.0
 
 
-def _better_with_puncture_at_contact(loading: OkamuraFit, traces: Sequence[NeedleTrace], segs: list[Segmentation],
-                                     options: SegmentOptions | None, lead_mm: float) -> OkamuraFit:
-    """Without a detected puncture, the other reading of the data: a puncture too small to leave the noise band,
-    right at the contact (the gel on the FT300: its ~0.5 N drop within 1.5 mm), then cutting and friction.  The
-    reading whose residuals are smaller is kept; in this one the puncture and the loading before it are not
-    determined."""
-    at_contact = [_puncture_at_contact(t, sg) for t, sg in zip(traces, segs, strict=True)]
-    try:
-        early = _fit(traces, options, at_contact, lead_mm, loading_seen=False)
-    except RigError:
-        return loading
-    if _sum_squares(early) >= _sum_squares(loading):
-        return loading
-    est = dict(early.estimates)
-    # The loading before a puncture at the contact is not seen: the stiffness comes from the one-curve reading (the
-    # only loading these runs show), the threshold is that curve's force at the early reading's puncture depth, all
-    # marked not determined.  The early reading's own a1, a2 rest on no samples (1257 N/mm and a 508 N threshold
-    # were written for a gel recording).
-    a1, a2 = loading.estimates["a1_n_per_mm"].value, loading.estimates["a2_n_per_mm2"].value
-    xp = max(est["puncture_depth_mm"].value, 0.0)
-    est["a1_n_per_mm"], est["a2_n_per_mm2"] = _undetermined(a1), _undetermined(a2)
-    est["puncture_force_n"] = _undetermined(max(a1 * xp + a2 * xp * xp, 0.0))
-    est["puncture_depth_mm"] = _undetermined(xp)
-    note = ("no puncture found in any run: read as a puncture smaller than the noise band at the contact (it fits "
-            "better than one loading curve); cutting force and friction are fitted from the contact on, the puncture "
-            "threshold and depth are not determined by these runs")
-    rest = tuple(n for n in early.notes if not n.startswith("one punctured run"))  # no puncture was seen
-    return replace(early, params=_params_of(est), estimates=est, notes=(note, *rest))
+def _profile_grid(max_mm: float) -> np.ndarray:
+    """Candidate puncture depths below contact (mm): fine where gel and tissue puncture, coarser beyond."""
+    fine = np.arange(0.1, 5.0, 0.1)
+    mid = np.arange(5.0, 20.0, 0.5)
+    far = np.arange(20.0, max(max_mm, 20.0), 2.0)
+    grid = np.concatenate([fine, mid, far])
+    return grid[grid <= max_mm]
+
+
+def _chi2_at(traces: Sequence[NeedleTrace], segs: Sequence[Segmentation], depth_mm: float, lead_mm: float,
+             ref: _FitState) -> float:
+    """The fit's weighted residual sum of squares with every run's puncture ``depth_mm`` below its contact, the
+    contact depths and phase weights held at ``ref``'s (the rest is then linear least squares: fast)."""
+    data = [_RunData(t, s, t.force_n - s.baseline_n) for t, s in
+            zip(traces, (_puncture_at_depth(t, s, depth_mm) for t, s in zip(traces, segs, strict=True)), strict=True)]
+    blocks = _blocks(data, lead_mm)
+    problem = _Problem(blocks, len(data), ref.multi_speed, any(b.stage == "retraction" for b in blocks),
+                       linear_loading=True, retract_speeds=ref.retract_speeds)
+    for b in blocks:
+        b.weight = ref.weights.get(b.stage, 1.0)
+    p = np.zeros(problem.n_shared + 3 * problem.n_runs)
+    p[problem.n_shared:problem.n_shared + problem.n_runs] = ref.contact_mm
+    jac = problem.jacobian(p)
+    cols = np.r_[0:problem.n_shared, problem.n_shared + problem.n_runs:p.size]
+    target = -problem.residual(p)  # the weighted forces (every linear parameter at 0)
+    coef, *_ = np.linalg.lstsq(jac[:, cols], target, rcond=None)
+    r = target - jac[:, cols] @ coef
+    return float(r @ r)
+
+
+def _fit_profiled(traces: Sequence[NeedleTrace], segs: list[Segmentation], options: SegmentOptions | None,
+                  lead_mm: float, jackknife: bool) -> OkamuraFit:
+    """The fit when the puncture is not seen in every run: its depth below the contact is profiled.
+
+    On the FT300 at 100 Hz the gel's ~1 N puncture drop lies near or inside the noise band, so a detector finds it in
+    some runs and not in others (and now and then finds a false one).  The puncture is then a parameter of the fit:
+    one depth below the contact for every run (the gel punctures at the same indentation; at 100 Hz the few tenths of
+    a millimetre it moves with speed are less than a sample), chosen by least squares over a grid, with a profile
+    interval (every depth whose χ² is within 3.84 of the best).  The intervals of all parameters are the union of
+    their intervals over that set, so the uncertainty of where the loading ends is carried into the puncture force,
+    the cutting force and the friction.  A profile that stays flat to the deepest depth says the runs show no
+    puncture at all: one loading curve (see :func:`_no_puncture`).
+    """
+    strokes = [float(t.depth_mm[s.insertion_end_index] - s.contact_depth_mm) for t, s in zip(traces, segs,
+                                                                                               strict=True)]
+    grid = _profile_grid(min(strokes) - _PROFILE_TAIL_MM)
+    unpunctured = [replace(s, punctures=()) for s in segs]
+    if grid.size < 3:
+        return _fit(traces, options, unpunctured, lead_mm)  # too short a stroke to tell: one loading curve
+    best = 2.0 if grid[-1] > 2.0 else float(grid[grid.size // 2])
+    chi2 = np.zeros(grid.size)
+    for _ in range(2):  # contact depths and weights from a full fit at the current best, then the profile again
+        state = _fit_state(traces, [_puncture_at_depth(t, s, best) for t, s in zip(traces, segs, strict=True)],
+                           lead_mm)
+        chi2 = np.array([_chi2_at(traces, segs, float(x), lead_mm, state) for x in grid])
+        best = float(grid[int(np.argmin(chi2))])
+    accepted = grid[chi2 - chi2.min() <= _PROFILE_CHI2]
+    lo_mm, hi_mm = float(accepted.min()), float(accepted.max())
+    if hi_mm >= grid[-1] and best >= grid[-1] - 2.0:
+        # The best reading has no puncture within the strokes: one loading curve (the detections, some runs' only,
+        # are not borne out by the others).
+        return _fit(traces, options, unpunctured, lead_mm)
+
+    def at(depth: float) -> tuple[list[Segmentation], OkamuraFit]:
+        s = [_puncture_at_depth(t, sg, depth) for t, sg in zip(traces, segs, strict=True)]
+        return s, _fit(traces, options, s, lead_mm, shared_puncture=True)
+
+    best_segs, fit = at(best)
+    if jackknife and len(traces) >= 3:
+        fit = _widen_by_jackknife(fit, traces, options, best_segs, lead_mm, shared_puncture=True)
+    ends = [at(x)[1] for x in {lo_mm, hi_mm} - {best}]
+    est = dict(fit.estimates)
+    for k, e in est.items():
+        if not e.fitted:
+            continue
+        lows = [e.ci_low, *(f.estimates[k].ci_low for f in ends if f.estimates[k].fitted)]
+        highs = [e.ci_high, *(f.estimates[k].ci_high for f in ends if f.estimates[k].fitted)]
+        if min(lows) < e.ci_low or max(highs) > e.ci_high:
+            est[k] = replace(e, ci_low=float(np.nanmin(lows)), ci_high=float(np.nanmax(highs)),
+                             method=f"{e.method}+profile")
+    # The depth itself: the profile interval, widened by half a sample's travel at the fastest run.
+    step = max(float(np.median(np.diff(t.depth_mm[s.contact_index:s.insertion_end_index + 1])))
+               for t, s in zip(traces, segs, strict=True))
+    # Below the detected (a rig trial's: registered) contact, as every record shows depths; not below the fitted
+    # contact, which a speed-dependent force at the first touch (the tip's contact damping) moves off the surface.
+    # The interval reaches one grid step past the accepted depths (the profile resolves no finer), and past the two
+    # samples the puncture itself takes out of the fit at the fastest run.
+    spacing = float(np.max(np.diff(grid[(grid >= lo_mm - 1e-9) & (grid <= hi_mm + 1.0)]), initial=0.1))
+    est["puncture_depth_mm"] = Estimate(best, float("nan"), max(0.0, lo_mm - spacing),
+                                        hi_mm + spacing + 2.0 * step, method="profile")
+    undetermined_low = lo_mm <= grid[0]
+    notes = [f"the puncture is not seen in every run (its drop is near the sensor's noise band): its depth below the "
+             f"contact is fitted, one for all runs, {best:.2f} mm (profile interval {lo_mm:.2f}–{hi_mm:.2f} mm); "
+             f"every interval covers that range",
+             *(n for n in fit.notes if not n.startswith("one punctured run"))]
+    if undetermined_low:
+        notes.append("the loading before the puncture is too short to resolve (the profile reaches the contact): "
+                     "stiffness and puncture threshold are not determined by these runs")
+        for k in ("a1_n_per_mm", "a2_n_per_mm2", "puncture_force_n"):
+            est[k] = _undetermined(est[k].value)
+    return replace(fit, params=_params_of(est), estimates=est, notes=tuple(notes))
 
 
 def _params_of(estimates: dict[str, Estimate]) -> OkamuraParams:
@@ -553,7 +697,8 @@ def _no_puncture(data: list[_RunData], problem: _Problem, p: np.ndarray,
     cutting force 0 — the loading curve has absorbed both.
     """
     k = problem.n_shared
-    a1, a2 = float(p[problem.idx["a1_n_per_mm"]]), float(p[problem.idx["a2_n_per_mm2"]])
+    a1 = float(p[problem.idx["a1_n_per_mm"]])
+    a2 = float(p[problem.idx["a2_n_per_mm2"]]) if "a2_n_per_mm2" in problem.idx else 0.0
     xs = [float(d.trace.depth_mm[d.seg.insertion_end_index] - p[k + i]) for i, d in enumerate(data)]
     xp = max(xs)
     retract = estimates["retract_friction_n_per_mm"]
@@ -565,11 +710,15 @@ def _no_puncture(data: list[_RunData], problem: _Problem, p: np.ndarray,
 
 
 def _puncture(data: list[_RunData], problem: _Problem, p: np.ndarray, cov: np.ndarray, dof: float,
-              notes: list[str]) -> dict[str, Estimate]:
-    """Puncture threshold = the stiffness force at each run's puncture peak, averaged over runs."""
+              notes: list[str], shared: bool = False) -> dict[str, Estimate]:
+    """Puncture threshold = the stiffness force at each run's puncture peak, averaged over runs.
+
+    :param shared: the punctures are one fitted depth below each contact: the runs' thresholds differ only by their
+        contact depths, so their spread says nothing of run-to-run variation; the interval is the fit's own.
+    """
     k = problem.n_shared
-    ia1, ia2 = problem.idx["a1_n_per_mm"], problem.idx["a2_n_per_mm2"]
-    a1, a2 = float(p[ia1]), float(p[ia2])
+    ia1, ia2 = problem.idx["a1_n_per_mm"], problem.idx.get("a2_n_per_mm2")
+    a1, a2 = float(p[ia1]), (float(p[ia2]) if ia2 is not None else 0.0)
     fp_vals, fp_var, xp_vals = [], [], []
     for i, d in enumerate(data):
         if d.seg.first_puncture is None:
@@ -578,12 +727,28 @@ def _puncture(data: list[_RunData], problem: _Problem, p: np.ndarray, cov: np.nd
         # The threshold was crossed between the last sample on the rising curve and the first after the drop.
         xp = 0.5 * (d.trace.depth_mm[j] + d.trace.depth_mm[min(j + 1, len(d.trace) - 1)]) - p[k + i]
         grad = np.zeros(p.size)
-        grad[ia1], grad[ia2], grad[k + i] = xp, xp * xp, -(a1 + 2 * a2 * xp)
+        grad[ia1], grad[k + i] = xp, -(a1 + 2 * a2 * xp)
+        if ia2 is not None:
+            grad[ia2] = xp * xp
         fp_vals.append(a1 * xp + a2 * xp * xp)
         fp_var.append(float(grad @ cov @ grad))
         xp_vals.append(float(xp))
     n_p = len(fp_vals)
     fp, xp_mean = float(np.mean(fp_vals)), float(np.mean(xp_vals))
+    if shared:
+        grad_mean = np.zeros(p.size)
+        for i, d in enumerate(data):
+            if d.seg.first_puncture is None:
+                continue
+            j = d.seg.first_puncture.index
+            xp = 0.5 * (d.trace.depth_mm[j] + d.trace.depth_mm[min(j + 1, len(d.trace) - 1)]) - p[k + i]
+            grad_mean[ia1] += xp / n_p
+            if ia2 is not None:
+                grad_mean[ia2] += xp * xp / n_p
+            grad_mean[k + i] -= (a1 + 2 * a2 * xp) / n_p
+        nan = float("nan")
+        return {"puncture_force_n": _estimate(fp, float(np.sqrt(max(float(grad_mean @ cov @ grad_mean), 0.0))), dof),
+                "puncture_depth_mm": Estimate(xp_mean, nan, nan, nan)}
     if n_p >= 2:
         se_fp = float(np.sqrt(np.var(fp_vals, ddof=1) / n_p + np.mean(fp_var) / n_p))
         se_xp = float(np.std(xp_vals, ddof=1) / np.sqrt(n_p))

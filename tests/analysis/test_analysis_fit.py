@@ -128,30 +128,31 @@ def test_the_covariance_marks_what_the_data_do_not_determine() -> None:
     np.testing.assert_allclose(_covariance(well, 0.25), np.linalg.inv(well.T @ well) * 0.25, rtol=1e-6)
 
 
-def test_a_puncture_read_at_the_contact_gets_a_threshold_inside_the_noise() -> None:
-    # A gel-like run whose 0.5 N puncture sits in FT300-level noise (σ 0.5 N at 100 Hz): where the fit reads it as a
-    # puncture at the contact, the threshold it writes is inside the noise band, as its note says, with the loading
-    # curve's stiffness; the reading's own stiffness rests on no samples (it once wrote 1257 N/mm and 508 N).
-    gel = OkamuraParams(a1_n_per_mm=0.3, a2_n_per_mm2=0.0, puncture_force_n=0.5, cutting_force_n=0.5,
+def test_a_puncture_hidden_in_the_noise_is_fitted_as_one_depth_and_covered() -> None:
+    # Gel-like runs whose 1 N puncture drop sits in FT300-level noise (σ 0.5 N at 100 Hz), registered at the surface
+    # as a rig trial is: no run's drop is detected (the drop is set above what the runs show), so the puncture
+    # depth is profiled; the threshold, cutting force and friction come back inside their intervals, and the depth
+    # is the one that made the data.
+    gel = OkamuraParams(a1_n_per_mm=1.0, a2_n_per_mm2=0.0, puncture_force_n=1.5, cutting_force_n=0.5,
                         friction_n_per_mm=0.017, damping_n_s_per_mm2=0.0, retract_friction_n_per_mm=0.03,
                         retract_damping_n_s_per_mm2=0.0)
-    read_at_contact = 0
-    for seed in range(12):
-        trace = synthetic_trace(gel, 20.0, 40.0, contact_mm=5.0, noise_n=0.5, fs_hz=100.0, seed=seed)
-        fit = fit_okamura([trace])
-        if not fit.notes[0].startswith("no puncture found in any run: read as a puncture"):
-            continue
-        read_at_contact += 1
+    options = SegmentOptions(puncture_drop_n=50.0, surface_depth_mm=0.0, speed_mm_s=5.0)
+    misses = 0
+    for seed in range(4):
+        traces = [synthetic_trace(gel, 5.0, 40.0, contact_mm=0.0, noise_n=0.5, fs_hz=100.0, seed=10 * seed + i,
+                                  name=f"r{i}") for i in range(4)]
+        fit = fit_okamura(traces, options)
+        assert fit.notes[0].startswith("the puncture is not seen in every run"), fit.notes
         est = fit.estimates
-        assert not est["a1_n_per_mm"].fitted and not est["puncture_force_n"].fitted, seed
-        assert 0.0 <= est["puncture_force_n"].value < 0.5, (seed, est["puncture_force_n"])
+        assert est["puncture_depth_mm"].method == "profile"
+        assert est["puncture_depth_mm"].contains(1.5), (seed, est["puncture_depth_mm"])
         assert fit.params.puncture_force_n == est["puncture_force_n"].value  # the set written is the one reported
-        cut = est["cutting_force_n"]
-        assert cut.fitted and cut.ci_low <= cut.value <= cut.ci_high, (seed, cut)
-    assert read_at_contact >= 6  # seeded: 9 of the 12
+        misses += sum(not est[k].contains(v) for k, v in (("puncture_force_n", 1.5), ("cutting_force_n", 0.5),
+                                                          ("friction_n_per_mm", 0.017)))
+    assert misses <= 1  # 12 intervals at 95 %: seeded, none missed
 
 
-def test_a_puncture_read_at_the_contact_keeps_the_cutting_forces_interval() -> None:
+def test_a_puncture_profiled_in_one_noisy_rig_trial_keeps_the_cutting_forces_interval() -> None:
     # The /needle samples (t, depth, force) of a simulated-rig gel trial from a loaded run, where the fit reads the
     # puncture at the contact.  That reading's loading curve rests on the samples before the puncture: left free in
     # the intervals, a1 and a2 traded against the contact depth and the contact depth against the cutting force, and
@@ -162,7 +163,12 @@ def test_a_puncture_read_at_the_contact_keeps_the_cutting_forces_interval() -> N
     options = SegmentOptions(puncture_drop_n=5.0, surface_depth_mm=0.0, speed_mm_s=20.0,
                              stroke_window_s=(2.474413829, 5.007031436))
     fit = fit_okamura([trace], options)
-    assert fit.notes[0].startswith("no puncture found in any run: read as a puncture"), fit.notes
+    assert fit.notes[0].startswith("the puncture is not seen in every run"), fit.notes
     cut = fit.estimates["cutting_force_n"]
     assert cut.fitted and 0.15 <= cut.value <= 1.3, cut
-    assert cut.ci_low <= cut.value <= cut.ci_high and cut.ci_high - cut.ci_low < 0.5, cut
+    assert cut.ci_low <= cut.value <= cut.ci_high and cut.ci_high - cut.ci_low < 0.7, cut
+    # One run at 20 mm/s: the loading is a few noisy samples; the threshold is said to be not determined.
+    assert not fit.estimates["puncture_force_n"].fitted
+    # The retraction (50 mm/s on the rig) is fitted from where the friction has turned: 0.026 N/mm at depth.
+    retract = fit.estimates["retract_friction_n_per_mm"]
+    assert retract.ci_low > 0.01, retract

@@ -97,24 +97,21 @@ def test_fit_on_a_rig_recording_without_a_detected_puncture(series: Any, tmp_pat
     recording = series.trials[0].path
     params = tmp_path / "fit.toml"
     rc, res = _json("fit", [str(recording), "--out", str(params), "--puncture-drop", "5"])
-    assert any("no puncture found" in n for n in res["notes"]), res["notes"]
+    assert any("the puncture is not seen in every run" in n for n in res["notes"]), res["notes"]
     assert rc == 0 and params.is_file()
     est = res["estimates"]
-    # What the data determine is fitted (the force after the hidden puncture: cutting and friction, and the
-    # retraction); what they cannot, the puncture itself, is reported as not determined.
+    # The puncture's depth is then fitted (profiled) with the rest: what the data determine is fitted (the force
+    # after the hidden puncture: cutting and friction, and the retraction); the puncture itself is either
+    # determined, with an interval that covers gel10's 1.5 N threshold, or said not to be.
     for name in ("cutting_force_n", "friction_n_per_mm", "retract_friction_n_per_mm"):
         assert est[name]["fitted"] and est[name]["value"] > 0, (name, est[name])
-    for name in ("puncture_force_n", "puncture_depth_mm"):
-        assert not est[name]["fitted"] and est[name]["ci"] == "none", (name, est[name])
-    # The simulated gel is the gel10 preset: after its puncture about 0.5 N of cutting force.  The estimate has
-    # σ ≈ 0.15 N of noise, and reading the puncture at the contact puts the loading up to the real one (~1.5 mm
-    # on) into the cutting force, +0.1–0.3 N: a 95 % interval misses 0.5 N in one trial of four, so the bound is on
-    # the value (a fit that lost the cutting force reads 0, one that kept the loading curve's ~500 N threshold, more).
+    assert est["puncture_depth_mm"]["ci"] == "profile"
+    threshold = est["puncture_force_n"]
+    assert not threshold["fitted"] or threshold["ci_low"] <= 1.5 <= threshold["ci_high"], threshold
+    # The simulated gel is the gel10 preset: after its puncture 0.5 N of cutting force.
     cut = est["cutting_force_n"]
-    assert 0.15 <= cut["value"] <= 1.3 and cut["ci_low"] <= cut["value"] <= cut["ci_high"], cut
-    # What the parameter set says of the unseen puncture lets the model puncture at the contact, as the reading has
-    # it: a threshold within the noise band, the stiffness of the loading the runs do show.
-    assert est["puncture_force_n"]["value"] < 1.0 and est["a1_n_per_mm"]["value"] < 10.0, est
+    assert cut["ci_low"] <= 0.5 <= cut["ci_high"], cut
+    assert est["puncture_force_n"]["value"] < 3.0 and est["a1_n_per_mm"]["value"] < 10.0, est
     # The fitted set reproduces the recording within the sensor's noise (σ ≈ 0.5 N per sample).
     rc, cmp = _compare_json([str(recording), "--params", str(params), "--no-align", "--no-report"])
     assert rc == 0
