@@ -203,6 +203,9 @@ def left_noise_band(force_n: np.ndarray, sample_rate_hz: float, *, quiet_samples
 
 #: A puncture's drop must happen within this much tip travel after its peak (mm); slower declines are relaxation.
 PUNCTURE_WINDOW_MM = 2.0
+#: A drop counts as a puncture only if its trough lies where the tip still advances at this fraction of the stroke's
+#: speed or faster; below it the arm is decelerating at the end of the stroke.
+FULL_SPEED_FRACTION = 0.8
 
 
 @dataclass(frozen=True)
@@ -259,6 +262,6 @@ def insertion_events(depth_mm: np.ndarray, force_n: np.ndarray, *, surface_mm: f
                            window)
     # A fall while the arm decelerates at the end of the stroke is no puncture: the trough must lie where the tip
     # still advances at full speed.
-    full = moving_average(np.concatenate([steps, [0.0]]), 5) >= 0.8 * per_sample
+    full = moving_average(np.concatenate([steps, [0.0]]), 5) >= FULL_SPEED_FRACTION * per_sample
     punct = tuple(p for p in found if full[min(p.trough_index, full.size - 1)])
     return InsertionEvents(touched, float(f[k]), float(d[k]), punct, band, float(d.max()))

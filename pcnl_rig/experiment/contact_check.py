@@ -8,10 +8,17 @@ where the FT300's 100 Hz sampling sees a few samples of friction), there is no v
 The statistic is a moving mean of the zeroed force, in two windows: :data:`SHORT_WINDOW` samples (0.1 s at 100 Hz: a
 first-contact peak lasts about that long at the thesis' speeds) and every in-gel sample (a sustained friction force).
 The force is zeroed on the mean of ``n_zero`` samples at the stand-off just before the insertion (σ, their spread, is
-the sensor's noise with the needle in air), so the mean of a window of ``w`` samples has noise ``σ·√(1/w + 1/n_zero)``
-and its band is ``max(NOISE_SIGMAS · that, MIN_BAND_N)``.  The model's curve, read at the measured depths (so it is
-sampled as the sensor samples), goes through the same windows; the model is *confident* when its statistic reaches
-:data:`CONFIDENCE` × the band in either window.
+the sensor's noise with the needle in air), so the mean of a window of ``w`` samples has noise ``σ·√(1/w + 1/n_zero)``.
+The model's curve, read at the measured depths (so it is sampled as the sensor samples), goes through the same
+windows; the model is *confident* when its statistic reaches :data:`CONFIDENCE` × the band in either window.
+
+"Did the force leave its noise band" is the question :func:`pcnl_rig.analysis.detection.left_noise_band` answers, and
+the band is detection's (:func:`window_band_n`: its ``BAND_SIGMAS`` and its floor, through its :class:`NoiseBand`), so
+a trial is not "touched" by one rule and "no contact" by another.  What the check keeps of its own is the statistic:
+the baseline is the zeroing the force is measured from (its error in the band), and one window spans every in-gel
+sample.  Detection's smoothing is capped at a millimetre of travel so that puncture drops survive it; through that
+window alone the FT300's band (about 0.7–2.5 N from 5.8 to 160 mm/s) stays above half the gel10 model's ~1.1 N
+first contact, so the check would never be confident; the whole in-gel mean (band ~0.3 N at 5.8 mm/s) is.
 """
 
 from __future__ import annotations
@@ -21,16 +28,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pcnl_rig.analysis.detection import NoiseBand
 from pcnl_rig.experiment.predict import PredictedCurve
 from pcnl_rig.recording.recorder import NO_CONTACT, RunStatus
 
-#: Band half-width in standard deviations of the windowed mean: pure noise leaves it with p ≈ 7e-6 per window, so a
-#: quiet trace of a few hundred overlapping windows is still called quiet.
-NOISE_SIGMAS = 4.5
-#: A noiseless sensor (a double with noise off) still gets this band (N), well under any first contact in gel.
-MIN_BAND_N = 0.1
 #: The model must expect at least this multiple of the band before a quiet trace counts as "no gel": a real contact
-#: then reads inside the band only with p ≈ 3e-6 (a margin of another NOISE_SIGMAS).
+#: then reads inside the band only with p = Φ(−BAND_SIGMAS) per window (a margin of another band; ≈ 3e-7 at 5 σ).
 CONFIDENCE = 2.0
 #: The short moving-mean window (samples): 0.1 s at the FT300's 100 Hz.
 SHORT_WINDOW = 10
@@ -64,6 +67,20 @@ class ContactVerdict:
                 "says?")
 
 
+def window_band_n(noise_sd_n: float, window: int, zero_samples: int) -> float:
+    """Half-width of the no-contact band of a moving mean of ``window`` zeroed samples (N): detection's contact
+    threshold for that smoothing, its σ being ``noise_sd_n·√(1/window + 1/zero_samples)``.
+
+    Pure noise leaves a band of ``BAND_SIGMAS`` σ of the windowed mean with p = 2·Φ(−BAND_SIGMAS) per window
+    (≈ 6e-7 at 5 σ), so a quiet trace of a few hundred overlapping windows is still called quiet; a noiseless sensor
+    (a double with noise off) still gets detection's floor.
+    """
+    sigma = noise_sd_n if math.isfinite(noise_sd_n) else 0.0
+    smoothed = sigma * math.sqrt(1.0 / max(window, 1) + 1.0 / max(zero_samples, 1))
+    band = NoiseBand(baseline_n=0.0, sigma_n=sigma, smooth_n=window, smoothed_sigma_n=smoothed)
+    return band.contact_threshold(None)
+
+
 def _max_windowed_mean(values: np.ndarray, window: int) -> float:
     kernel = np.ones(window) / window
     return float(np.max(np.abs(np.convolve(values, kernel, mode="valid"))))
@@ -86,12 +103,10 @@ def check_contact(depth_mm: np.ndarray, force_n: np.ndarray, *, noise_sd_n: floa
     if predicted is None or predicted.depth_mm.size < 2 or n == 0:
         return ContactVerdict(None, in_gel_samples=n)
     measured = f[gel]
-    zero_var = 1.0 / max(zero_samples, 1)
     order = np.argsort(predicted.depth_mm, kind="stable")
     model = np.interp(d[gel], predicted.depth_mm[order], predicted.axial_force_n[order])
-    sigma = noise_sd_n if math.isfinite(noise_sd_n) else 0.0
     windows = tuple(sorted({min(SHORT_WINDOW, n), n}))
-    bands = tuple(max(NOISE_SIGMAS * sigma * math.sqrt(1.0 / w + zero_var), MIN_BAND_N) for w in windows)
+    bands = tuple(window_band_n(noise_sd_n, w, zero_samples) for w in windows)
     got = tuple(_max_windowed_mean(measured, w) for w in windows)
     expected = tuple(_max_windowed_mean(model, w) for w in windows)
     confident = any(e >= CONFIDENCE * b for e, b in zip(expected, bands, strict=True))

@@ -1,12 +1,14 @@
 """The no-contact check on FT300-level noise (σ = 0.5 N at 100 Hz, seeded): quiet traces where the model expects gel
-are no_contact, traces with the model's force are contact, and a model force too small to tell gives no verdict."""
+are no_contact, traces with the model's force are contact, and a model force too small to tell gives no verdict.
+Its band is detection's (one ``BAND_SIGMAS``, one floor), so the check and ``left_noise_band`` cannot disagree on it."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pcnl_rig.experiment.contact_check import check_contact
+from pcnl_rig.analysis import detection
+from pcnl_rig.experiment.contact_check import check_contact, window_band_n
 from pcnl_rig.experiment.predict import model_params, predict_curve
 
 SIGMA_N = 0.5  # the FT300 datasheet's noise level, as the simulated sensor has it
@@ -62,3 +64,24 @@ def test_no_verdict_without_a_model_or_when_the_model_expects_less_than_the_nois
     # Never below the surface (a trial stopped in the air): nothing to judge.
     air = depth < 0
     assert check_contact(depth[air], quiet[air], noise_sd_n=SIGMA_N, zero_samples=ZERO, predicted=curve).contact is None
+
+
+def test_the_band_is_detections_noise_band_of_the_windowed_mean(monkeypatch: pytest.MonkeyPatch) -> None:
+    # σ of a mean of w zeroed samples is σ·√(1/w + 1/n_zero); the band is detection's BAND_SIGMAS of it.
+    sigmas, windowed = detection.BAND_SIGMAS, SIGMA_N * np.sqrt(1 / 10 + 1 / ZERO)
+    assert window_band_n(SIGMA_N, 10, ZERO) == pytest.approx(sigmas * windowed)
+    # One owner: a change of detection's figure is the check's change too.
+    monkeypatch.setattr(detection, "BAND_SIGMAS", 2 * sigmas)
+    assert window_band_n(SIGMA_N, 10, ZERO) == pytest.approx(2 * sigmas * windowed)
+
+
+def test_a_noiseless_sensor_gets_detections_floor_and_both_agree_on_it() -> None:
+    assert window_band_n(0.0, 10, ZERO) == detection.DEFAULT_CONTACT_N
+    assert window_band_n(float("nan"), 10, ZERO) == detection.DEFAULT_CONTACT_N
+    curve = predict_curve(model_params("gel10"), 20.0, 20.0, accel_mm_s2=2000.0, standoff_mm=10.0)
+    depth, _ = _trace(20.0, 20.0, 0, with_gel=False)
+    air = int(np.count_nonzero(depth <= 0.0))
+    for level, touched in ((0.6 * detection.DEFAULT_CONTACT_N, False), (1.6 * detection.DEFAULT_CONTACT_N, True)):
+        force = np.where(depth > 0.0, level, 0.0)  # a steady rise in the gel on a noiseless double
+        assert check_contact(depth, force, noise_sd_n=0.0, zero_samples=ZERO, predicted=curve).contact is touched
+        assert detection.left_noise_band(force, 100.0, quiet_samples=air, speed_mm_s=20.0) is touched
