@@ -13,7 +13,12 @@ CSV_HELP = ("RUN is an .mcap recording or a CSV of time, displacement and force 
 
 
 def add_run_options(p: argparse.ArgumentParser) -> None:
-    """CSV mapping and segmentation options."""
+    """Which trials to use, the CSV mapping and the segmentation options."""
+    w = p.add_argument_group("trials")
+    w.add_argument("--include-failed", action="store_true",
+                   help="also use rig trials that did not end with status success (fail: a safety trip or a fault; "
+                        "abort; no_contact; crashed). By default they are left out and listed with their status and "
+                        "reason. Imported CSV files have no status and are always used")
     g = p.add_argument_group("CSV import")
     g.add_argument("--csv-columns", metavar="TIME,DISP,FORCE",
                    help="CSV column names of time, displacement and force (default: time_s,displacement_mm,force_N)")

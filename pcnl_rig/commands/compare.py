@@ -3,11 +3,19 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from pcnl_rig.analysis.cli_support import TrialStatus
+    from pcnl_rig.analysis.compare import TrialComparison
+    from pcnl_rig.analysis.predict import Predictor
+    from pcnl_rig.recording.loader import Run
 
 #: Columns of the printed table (key in TrialComparison.summary(), header).
 _COLUMNS = (
-    ("trial", "trial"), ("speed_mm_s", "v mm/s"), ("max_depth_mm", "depth mm"),
+    ("trial", "trial"), ("status", "status"), ("speed_mm_s", "v mm/s"), ("max_depth_mm", "depth mm"),
     ("measured_peak_force_n", "peak meas N"), ("predicted_peak_force_n", "peak pred N"),
     ("diff_peak_force_n", "Δpeak N"), ("measured_peak_depth_mm", "@ mm"), ("measured_n_punctures", "punct."),
     ("measured_first_puncture_force_n", "1st punct N"), ("measured_steady_slope_n_per_mm", "slope meas N/mm"),
@@ -45,76 +53,142 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.set_defaults(func=run_compare)
 
 
+@dataclass
+class _Compared:
+    """The outcome of every RUN: compared (with its status), left out for its status, or not comparable."""
+
+    trials: list[TrialComparison] = field(default_factory=list)
+    statuses: list[str | None] = field(default_factory=list)
+    excluded: list[dict[str, str]] = field(default_factory=list)
+    failed: list[dict[str, object]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def not_compared(self, trial: str, error: str) -> None:
+        self.failed.append({"trial": trial, "error": error})
+        self.notes.append(f"{trial}: not compared — {error}")
+
+
 def run_compare(args: argparse.Namespace) -> int:
     from pcnl_rig.analysis.cli_support import (
-        expand_run_paths,
-        load_runs,
+        DELTA_SIGN,
+        excluded_notes,
+        prepare_output,
+        print_excluded,
         print_json,
         print_table,
         print_versus_line,
-        run_labels,
-        segment_options,
     )
-    from pcnl_rig.analysis.compare import compare_run, series_summary
-    from pcnl_rig.analysis.predict import ModelPredictor, Predictor, RecordedPredictor
+    from pcnl_rig.analysis.compare import compare_trace, series_summary
     from pcnl_rig.analysis.reference import fit_line, versus_line
     from pcnl_rig.analysis.report import write_report
+
+    if not args.no_report:
+        prepare_output(args.out, "--out", folder=True)
+    done = _compare_each(args)
+    trials = done.trials
+    # The reference: a straight line fitted on the compared runs themselves.
+    line = fit_line([t.trace for t in trials], [t.seg for t in trials])
+    line_trials = [compare_trace(t.trace, line, t.options, punctures=t.seg.punctures) for t in trials]
+    vs_line = versus_line(trials, line_trials)
+    report = None
+    if not args.no_report:
+        report = write_report(trials, args.out, title=f"Measured vs model: {len(trials)} trial(s)",
+                              notes=[*excluded_notes(done.excluded), *done.notes], versus_line=vs_line)
+    rows = [_row(t.summary(), s) for t, s in zip(trials, done.statuses, strict=True)]
+    if args.json:
+        print_json({"trials": rows, "excluded": done.excluded, "failed": done.failed,
+                    "summary": series_summary(trials), "versus_line": vs_line,
+                    "report": str(report) if report else None, "notes": done.notes})
+        return 2 if done.failed else 0
+    print_excluded(done.excluded)
+    print_table("measured vs predicted", rows, _COLUMNS)
+    print(DELTA_SIGN)
+    print_versus_line(vs_line, "the prediction against a straight line fitted on these runs")
+    for n in done.notes:
+        print(f"note: {n}")
+    if report is not None:
+        print(f"report: {report}")
+    return 2 if done.failed else 0
+
+
+def _compare_each(args: argparse.Namespace) -> _Compared:
+    """Load and compare every RUN, leaving out the trials that did not end with success (unless
+    ``--include-failed``).
+
+    :raises RigError: no run was compared (:class:`ConfigError` when every one was left out for its status).
+    """
+    from pcnl_rig.analysis.cli_support import (
+        all_excluded_error,
+        excluded_row,
+        expand_run_paths,
+        load_runs,
+        run_labels,
+        segment_options,
+        trial_status,
+    )
+    from pcnl_rig.analysis.compare import compare_run
     from pcnl_rig.errors import RigError
-    from pcnl_rig.model import load_params, preset
 
     options = segment_options(args)
+    given = _given_predictor(args)
     unrecorded: list[dict[str, str]] = []
-    paths = expand_run_paths(args.runs, unrecorded)
-    failed: list[dict[str, object]] = [dict(f) for f in unrecorded]
-    notes = [f"{f['trial']}: not compared — {f['error']}" for f in failed]
-    trials = []
+    indexed: dict[Path, TrialStatus] = {}
+    paths = expand_run_paths(args.runs, unrecorded, indexed)
+    done = _Compared()
+    for f in unrecorded:
+        done.not_compared(f["trial"], f["error"])
     for path, label in zip(paths, run_labels(paths), strict=True):
         try:
             (run,) = load_runs([path], args)
         except RigError as err:
             # An unreadable recording is one trial not compared, not a reason to refuse the others.
-            failed.append({"trial": label, "error": str(err)})
-            notes.append(f"{label}: not compared — {err}")
+            done.not_compared(label, str(err))
             continue
-        predictor: Predictor
-        if args.params is not None:
-            predictor = ModelPredictor(load_params(args.params), align_contact=not args.no_align,
-                                       label=f"model ({args.params.name})")
-        elif args.preset is not None:
-            predictor = ModelPredictor(preset(args.preset), align_contact=not args.no_align,
-                                       label=f"model ({args.preset})")
-        elif "/model/prediction" in run.topics and not run.topics["/model/prediction"].empty:
-            predictor = RecordedPredictor(run.topics["/model/prediction"])
-        else:
-            predictor = ModelPredictor(preset("gel10"), align_contact=not args.no_align, label="model (gel10)")
-            if not any("gel10" in n for n in notes):
-                notes.append("no --params given and no recorded prediction: compared with the gel10 preset")
+        status = trial_status(run, indexed.get(path))
+        if not (status.successful or args.include_failed):
+            done.excluded.append(excluded_row(label, status))
+            continue
+        predictor = given or _recorded_or_default(args, run, done.notes)
         try:
-            trials.append(compare_run(run, predictor, options, name=label))
+            done.trials.append(compare_run(run, predictor, options, name=label))
+            done.statuses.append(status.status)
         except RigError as err:
             # One trial whose detection fails is reported as such; the others are still compared.
-            failed.append({"trial": path.name, "error": str(err)})
-            notes.append(f"{path.name}: not compared — {err}")
-    if not trials:
-        raise RigError("no run could be compared: " + "; ".join(str(f["error"]) for f in failed))
-    # The reference: a straight line fitted on the compared runs themselves.
-    line = fit_line([t.trace for t in trials], [t.seg for t in trials])
-    from pcnl_rig.analysis.compare import compare_trace
+            done.not_compared(path.name, str(err))
+    if not done.trials:
+        if done.excluded and not done.failed:
+            raise all_excluded_error(done.excluded)
+        n = len(done.excluded)
+        also = f"; {n} excluded for their status (--include-failed uses them)" if n else ""
+        raise RigError("no run could be compared: " + "; ".join(str(f["error"]) for f in done.failed) + also)
+    return done
 
-    line_trials = [compare_trace(t.trace, line, t.options, punctures=t.seg.punctures) for t in trials]
-    vs_line = versus_line(trials, line_trials)
-    report = None
-    if not args.no_report:
-        report = write_report(trials, args.out, title=f"Measured vs model: {len(trials)} trial(s)", notes=notes,
-                              versus_line=vs_line)
-    if args.json:
-        print_json({"trials": [t.summary() for t in trials], "failed": failed, "summary": series_summary(trials),
-                    "versus_line": vs_line, "report": str(report) if report else None, "notes": notes})
-        return 2 if failed else 0
-    print_table("measured vs predicted", [t.summary() for t in trials], _COLUMNS)
-    print_versus_line(vs_line, "the prediction against a straight line fitted on these runs")
-    for n in notes:
-        print(f"note: {n}")
-    if report is not None:
-        print(f"report: {report}")
-    return 2 if failed else 0
+
+def _row(summary: dict[str, Any], status: str | None) -> dict[str, Any]:
+    """A trial's figures with its status beside its name (None: an imported file, which has none)."""
+    return {"trial": summary.pop("trial"), "status": status, **summary}
+
+
+def _given_predictor(args: argparse.Namespace) -> Predictor | None:
+    """The predictor of ``--params`` or ``--preset``, read before any run is loaded; None without either."""
+    from pcnl_rig.analysis.predict import ModelPredictor
+    from pcnl_rig.model import load_params, preset
+
+    if args.params is not None:
+        return ModelPredictor(load_params(args.params), align_contact=not args.no_align,
+                              label=f"model ({args.params.name})")
+    if args.preset is not None:
+        return ModelPredictor(preset(args.preset), align_contact=not args.no_align, label=f"model ({args.preset})")
+    return None
+
+
+def _recorded_or_default(args: argparse.Namespace, run: Run, notes: list[str]) -> Predictor:
+    """The run's recorded ``/model/prediction`` if it has one, else the gel10 preset (said once in ``notes``)."""
+    from pcnl_rig.analysis.predict import ModelPredictor, RecordedPredictor
+    from pcnl_rig.model import preset
+
+    if "/model/prediction" in run.topics and not run.topics["/model/prediction"].empty:
+        return RecordedPredictor(run.topics["/model/prediction"])
+    if not any("gel10" in n for n in notes):
+        notes.append("no --params given and no recorded prediction: compared with the gel10 preset")
+    return ModelPredictor(preset("gel10"), align_contact=not args.no_align, label="model (gel10)")

@@ -9,6 +9,7 @@ import numpy as np
 from pcnl_rig.analysis.trace import NeedleTrace, velocity_from_depth
 from pcnl_rig.model import ModelParams, simulate_insertion
 from pcnl_rig.recording import Recorder
+from pcnl_rig.recording.recorder import RunStatus
 from pcnl_rig.timebase import monotonic_ns
 
 LIVER = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "liver-insertions"
@@ -27,8 +28,10 @@ def model_trace(params: ModelParams, speed_mm_s: float, depth_mm: float, *, nois
 
 
 def write_demo_run(path: Path, params: ModelParams, speed_mm_s: float = 10.0, depth_mm: float = 40.0, *,
-                   noise_n: float = 0.03, seed: int = 0, with_prediction: bool = True) -> Path:
-    """A demo-like MCAP: one trial recorded with the Recorder from a model simulation (measured = model + noise)."""
+                   noise_n: float = 0.03, seed: int = 0, with_prediction: bool = True, status: RunStatus = "success",
+                   reason: str = "demo trial done") -> Path:
+    """A demo-like MCAP: one trial recorded with the Recorder from a model simulation (measured = model + noise),
+    ending with ``status`` and ``reason`` in its ``run_stop`` (a failed or no-contact trial's data look the same)."""
     r = simulate_insertion(params, speed_mm_s, depth_mm, dwell_s=0.5, retract=True, dt_s=4e-3, accel_mm_s2=500.0)
     rng = np.random.default_rng(seed)
     force = r.axial_force_n[0] + rng.normal(0.0, noise_n, r.t_s.size)
@@ -51,5 +54,5 @@ def write_demo_run(path: Path, params: ModelParams, speed_mm_s: float = 10.0, de
         for name, i in (("dwell", deepest), ("retract", leaving)):
             rec.phase(name, trial=1, t_mono_ns=base + int(r.t_s[i] * 1e9))
         rec.phase("done", trial=1, t_mono_ns=base + int(r.t_s[-1] * 1e9) + 1)
-        rec.stop("success", "demo trial done")
+        rec.stop(status, reason)
     return path
