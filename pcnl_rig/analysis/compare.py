@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from pcnl_rig.analysis.detection import DEFAULT_PUNCTURE_DROP_N, moving_average
+from pcnl_rig.analysis.detection import DEFAULT_PUNCTURE_DROP_N, FULL_SPEED_FRACTION, NoiseBand, moving_average
 from pcnl_rig.analysis.phases import (
     Phase,
     PunctureEvent,
@@ -44,6 +44,10 @@ class ForceFigures:
     #: The largest force within :data:`FIRST_CONTACT_WINDOW_MM` below the contact: the first-contact peak, which is
     #: there whether or not the drop after it stands out of the sensor's noise (an FT300 at 100 Hz often hides it).
     first_contact_force_n: float = float("nan")
+    #: The 95 % range of the peak as the sensor would report it (the prediction's own figures: its force seen
+    #: through the measurement's noise and smoothing, :func:`peak_as_measured`); NaN for a measured curve.
+    peak_low_n: float = float("nan")
+    peak_high_n: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -68,6 +72,19 @@ class TrialComparison:
     registered: bool = False
     #: The segmentation options this trial was compared with (a rig trial's carry its protocol speed and surface).
     options: SegmentOptions = field(default_factory=SegmentOptions)
+    #: The punctures of the prediction (found on it as on the measurement, with the same drop).
+    predicted_punctures: tuple[PunctureEvent, ...] = ()
+    #: The same, on the prediction seen through the measurement's smoothing: the drops the detector could see (a
+    #: moving mean over a sharp drop keeps only part of it).
+    predicted_punctures_smoothed: tuple[PunctureEvent, ...] = ()
+
+    @property
+    def detectable_drop_n(self) -> float:
+        """The smallest drop the detector reports on this trial's measured force (N)."""
+        if self.options.puncture_drop_n is not None:
+            return self.options.puncture_drop_n
+        return NoiseBand(self.seg.baseline_n, self.seg.noise_n, self.seg.smooth_n,
+                         self.seg.smoothed_noise_n).detectable_drop_n
 
     @property
     def speed_mm_s(self) -> float:
@@ -112,6 +129,13 @@ class TrialComparison:
             row[f"diff_{k}"] = v
         row.update(rmse_n=self.rmse_n, rmse_insertion_n=self.rmse_insertion_n,
                    rmse_retraction_n=self.rmse_retraction_n, correlation=self.correlation)
+        # Whether the sensor could have seen the puncture the prediction has: its drop against the smallest drop
+        # the detector reports at this trial's noise and smoothing.
+        row["puncture_detectable_drop_n"] = self.detectable_drop_n
+        drops = [p.drop_n for p in self.predicted_punctures_smoothed]
+        row["predicted_first_drop_n"] = drops[0] if drops else float("nan")
+        row["puncture_detectable"] = ("no puncture predicted" if not drops else "yes" if drops[0] >=
+                                      self.detectable_drop_n else "not detectable at this speed and noise")
         row["punctures"] = [{"depth_mm": p.depth_mm, "force_n": p.force_n, "drop_n": p.drop_n, "t_s": p.t_s}
                             for p in self.punctures]
         # As the run summary and index.csv print them: depths below the contact (a rig run's: below the surface).
@@ -147,8 +171,14 @@ FIRST_CONTACT_WINDOW_MM = 5.0
 
 
 def force_figures(trace: NeedleTrace, seg: Segmentation, force: np.ndarray, punctures: Sequence[PunctureEvent],
-                  contact_depth_mm: float) -> ForceFigures:
-    """Reduce one force curve over ``trace`` to its figures (depths below the detected contact)."""
+                  contact_depth_mm: float, steady: np.ndarray | None = None,
+                  slope_force: np.ndarray | None = None) -> ForceFigures:
+    """Reduce one force curve over ``trace`` to its figures (depths below the detected contact).
+
+    :param steady: the samples of the steady phase the slope is fitted on (default: the segmentation's advance).
+    :param slope_force: the force the slope is fitted to (default ``force``): the raw samples, whose residuals are
+        independent, so that the slope's standard error means what it says (a moving mean's are correlated).
+    """
     ins = seg.insertion_mask & np.isfinite(force)
     nan = float("nan")
     if ins.any():
@@ -162,7 +192,9 @@ def force_figures(trace: NeedleTrace, seg: Segmentation, force: np.ndarray, punc
     if ins.any():
         near = first is not None and abs(trace.depth_mm[k] - first.depth_mm) <= 2.0
         feature = "puncture" if near else "advance"
-    slope, slope_se = _slope(trace.depth_mm[seg.mask(Phase.ADVANCE)], force[seg.mask(Phase.ADVANCE)])
+    steady = seg.mask(Phase.ADVANCE) if steady is None else steady
+    slope_of = force if slope_force is None else slope_force
+    slope, slope_se = _slope(trace.depth_mm[steady], slope_of[steady])
     retr = seg.mask(Phase.RETRACTION) & np.isfinite(force)
     return ForceFigures(
         peak_force_n=peak, peak_depth_mm=peak_depth,
@@ -171,6 +203,22 @@ def force_figures(trace: NeedleTrace, seg: Segmentation, force: np.ndarray, punc
         n_punctures=len(punctures), steady_slope_n_per_mm=slope, steady_slope_stderr=slope_se,
         retraction_peak_n=float(force[retr].min()) if retr.any() else nan, peak_feature=feature,
         first_contact_force_n=first_contact_force(trace, seg, force, contact_depth_mm))
+
+
+def steady_phase(trace: NeedleTrace, seg: Segmentation, predicted_punctures: Sequence[PunctureEvent],
+                 window_mm: float) -> np.ndarray:
+    """The samples of the steady advance, one set for the measured and the predicted slope.
+
+    After a detected puncture it is the segmentation's advance.  Without one (the gel's drop inside the FT300's
+    noise band at ≥ 20 mm/s) the model says where the needle punctured: the steady phase then runs from a puncture
+    window past the prediction's first puncture to the deepest point, at full speed — the friction a 60 mm insertion
+    is made for is not lost with a drop the sensor cannot resolve.
+    """
+    if seg.punctures or not predicted_punctures:
+        return seg.mask(Phase.ADVANCE)
+    start = predicted_punctures[0].depth_mm + window_mm
+    full = trace.velocity_mm_s >= FULL_SPEED_FRACTION * seg.speed_mm_s
+    return seg.insertion_mask & (trace.depth_mm >= start) & full
 
 
 def first_contact_window(trace: NeedleTrace, seg: Segmentation, contact_depth_mm: float) -> np.ndarray:
@@ -183,6 +231,39 @@ def first_contact_force(trace: NeedleTrace, seg: Segmentation, force: np.ndarray
     """The largest finite ``force`` in the first-contact window (NaN when the window holds none)."""
     window = first_contact_window(trace, seg, contact_depth_mm) & np.isfinite(force)
     return float(force[window].max()) if window.any() else float("nan")
+
+
+#: Draws of the sensor's noise through which a prediction's peak is taken (seeded: the figure is reproducible).
+PEAK_NOISE_DRAWS = 200
+
+
+def peak_as_measured(force: np.ndarray, mask: np.ndarray, noise_n: float, smooth_n: int,
+                     seed: int = 0) -> tuple[float, float, float]:
+    """Median and 95 % range of the peak a sensor with white noise ``noise_n`` (σ per sample) would report for
+    ``force``: the largest of its samples in ``mask`` after the measurement's moving mean over ``smooth_n``.
+
+    Without noise (σ 0 or unknown) the three are the smoothed force's peak.
+    """
+    idx = np.flatnonzero(mask & np.isfinite(force))
+    nan = float("nan")
+    if idx.size == 0:
+        return nan, nan, nan
+    lo, hi = max(0, int(idx[0]) - smooth_n), min(force.size, int(idx[-1]) + smooth_n + 1)
+    seg = np.nan_to_num(force[lo:hi], nan=0.0)
+    inside = mask[lo:hi] & np.isfinite(force[lo:hi])
+    if not (math.isfinite(noise_n) and noise_n > 0):
+        peak = float(moving_average(seg, smooth_n)[inside].max())
+        return peak, peak, peak
+    rng = np.random.default_rng(seed)
+    draws = seg + rng.normal(0.0, noise_n, (PEAK_NOISE_DRAWS, seg.size))
+    if smooth_n > 1:
+        kernel = np.ones(min(smooth_n, seg.size)) / min(smooth_n, seg.size)
+        num = np.apply_along_axis(lambda r: np.convolve(r, kernel, mode="same"), 1, draws)
+        den = np.convolve(np.ones(seg.size), kernel, mode="same")  # the edges' mean over the samples there
+        draws = num / den
+    peaks = draws[:, inside].max(axis=1)
+    q = np.quantile(peaks, [0.5, 0.025, 0.975])
+    return float(q[0]), float(q[1]), float(q[2])
 
 
 def _ffill(x: np.ndarray) -> np.ndarray:
@@ -199,6 +280,15 @@ def _rmse(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
     return float(np.sqrt(np.mean((a[m] - b[m]) ** 2))) if m.sum() else float("nan")
 
 
+def _punctures_of(force: np.ndarray, trace: NeedleTrace, seg: Segmentation, opt: SegmentOptions) -> list[PunctureEvent]:
+    """The punctures of a noise-free (predicted) force: every drop of at least the user's or the default drop."""
+    window = max(2, round(opt.puncture_window_mm / max(seg.speed_mm_s / trace.sample_rate_hz, 1e-9)))
+    found = find_punctures(_ffill(force), trace.depth_mm, trace.t_s, seg.contact_index,
+                           seg.insertion_end_index + 1, opt.puncture_drop_n or DEFAULT_PUNCTURE_DROP_N, window)
+    # As for the measurement: a fall while the arm decelerates at the end of the stroke is no puncture.
+    return [p for p in found if trace.velocity_mm_s[p.trough_index] >= FULL_SPEED_FRACTION * seg.speed_mm_s]
+
+
 def compare_trace(trace: NeedleTrace, predictor: Predictor, options: SegmentOptions | None = None,
                   metadata: dict[str, Any] | None = None,
                   punctures: Sequence[PunctureEvent] | None = None) -> TrialComparison:
@@ -209,22 +299,25 @@ def compare_trace(trace: NeedleTrace, predictor: Predictor, options: SegmentOpti
     opt = options or SegmentOptions()
     seg = segment(trace, opt, punctures)
     pred = np.asarray(predictor(trace, seg), dtype=float)
-    window = max(2, round(opt.puncture_window_mm / max(seg.speed_mm_s / trace.sample_rate_hz, 1e-9)))
-    found = find_punctures(_ffill(pred), trace.depth_mm, trace.t_s, seg.contact_index,
-                           seg.insertion_end_index + 1, opt.puncture_drop_n or DEFAULT_PUNCTURE_DROP_N, window)
-    # As for the measurement: a fall while the arm decelerates at the end of the stroke is no puncture.
-    pred_punct = [p for p in found if trace.velocity_mm_s[p.trough_index] >= 0.8 * seg.speed_mm_s]
+    pred_punct = _punctures_of(pred, trace, seg, opt)
     # The measured figures use the force smoothed as the segmentation saw it: the peak of raw noisy samples is
     # biased up by about 2–3 σ of the sensor's noise (over a N for the FT300's Fz).
+    steady = steady_phase(trace, seg, pred_punct, opt.puncture_window_mm)
     measured = force_figures(trace, seg, moving_average(trace.force_n, seg.smooth_n), seg.punctures,
-                             seg.contact_depth_mm)
-    predicted = force_figures(trace, seg, pred, pred_punct, seg.contact_depth_mm)
+                             seg.contact_depth_mm, steady, slope_force=trace.force_n)
+    predicted = force_figures(trace, seg, pred, pred_punct, seg.contact_depth_mm, steady)
     # The first-contact figures compare like with like: the prediction seen through the measurement's smoothing.
     # A centred mean over the sharp drop of the first puncture lowers that peak (by up to half the drop), and the
     # measured figure is always taken on the smoothed force: against the raw prediction it read 0.5–0.7 N low at
     # the thesis' slow speeds (gel10: 0.8–1.1 N measured against 1.5 N) while the curves agreed.
     predicted = replace(predicted, first_contact_force_n=first_contact_force(
         trace, seg, moving_average(pred, seg.smooth_n), seg.contact_depth_mm))
+    # The peak likewise: the measured peak is the largest of many smoothed noisy samples, biased up by a few σ of
+    # the smoothed noise over a long stroke (+0.6 N at 20 mm/s to 60 mm on the FT300), so the prediction's peak is
+    # taken the same way, through seeded draws of the sensor's noise, and given with the range the draws span.
+    mid, low, high = peak_as_measured(pred, seg.insertion_mask, seg.noise_n, seg.smooth_n)
+    if math.isfinite(mid):
+        predicted = replace(predicted, peak_force_n=mid, peak_low_n=low, peak_high_n=high)
     scored = seg.insertion_mask | seg.mask(Phase.RETRACTION)
     both = scored & np.isfinite(pred)
     corr = float(np.corrcoef(trace.force_n[both], pred[both])[0, 1]) if both.sum() > 2 and \
@@ -234,7 +327,8 @@ def compare_trace(trace: NeedleTrace, predictor: Predictor, options: SegmentOpti
         measured_figures=measured, predicted_figures=predicted,
         rmse_n=_rmse(trace.force_n, pred, scored), rmse_insertion_n=_rmse(trace.force_n, pred, seg.insertion_mask),
         rmse_retraction_n=_rmse(trace.force_n, pred, seg.mask(Phase.RETRACTION)), correlation=corr,
-        metadata=dict(metadata or {}), options=opt)
+        metadata=dict(metadata or {}), options=opt, predicted_punctures=tuple(pred_punct),
+        predicted_punctures_smoothed=tuple(_punctures_of(moving_average(pred, seg.smooth_n), trace, seg, opt)))
 
 
 def run_metadata(run: RunLike) -> dict[str, Any]:

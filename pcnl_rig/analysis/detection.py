@@ -125,9 +125,19 @@ class NoiseBand:
         return requested_n if requested_n is not None else max(DEFAULT_CONTACT_N, self.half_width_n)
 
     def puncture_drop(self, requested_n: float | None) -> float:
-        """The drop that counts as a puncture: the user's value if given, else the band (at least
-        :data:`DEFAULT_PUNCTURE_DROP_N`)."""
-        return requested_n if requested_n is not None else max(DEFAULT_PUNCTURE_DROP_N, self.half_width_n)
+        """The drop that counts as a puncture: the user's value if given, else :attr:`detectable_drop_n`."""
+        return requested_n if requested_n is not None else self.detectable_drop_n
+
+    @property
+    def detectable_drop_n(self) -> float:
+        """The smallest drop the default detector reports: :data:`BAND_SIGMAS` σ of the *difference* of two
+        smoothed samples (a peak and its trough: √2 × the smoothed σ), at least :data:`DEFAULT_PUNCTURE_DROP_N`.
+
+        A drop is a difference of two noisy values; held to the band of one value, the noise alone made drops of
+        the band's size now and then (a false puncture at 47 mm in a 60 mm/s gel trial, one at 14 mm with the
+        needle in air).  A smaller drop is there or not; the sensor cannot tell at this speed and noise.
+        """
+        return max(DEFAULT_PUNCTURE_DROP_N, math.sqrt(2.0) * self.half_width_n)
 
 
 def smoothing_samples(sigma_n: float, sample_rate_hz: float, speed_mm_s: float | None,

@@ -118,8 +118,17 @@ RULES: list[Rule] = [
           "{} s, for records with time stamps (the longest still caps it)"),
     Rule("Contact (rise above the resting level)", (f"{_D}:NoiseBand.contact_threshold", f"{_D}:DEFAULT_CONTACT_N"),
          lambda _, n: f"the band, at least {_num(n)} N; a threshold given is used as given"),
-    Rule("Puncture: smallest drop", (f"{_D}:NoiseBand.puncture_drop", f"{_D}:DEFAULT_PUNCTURE_DROP_N"),
-         lambda _, n: f"the band, at least {_num(n)} N, of the smoothed force; a drop given is used as given"),
+    Rule("Puncture: smallest drop", (f"{_D}:NoiseBand.detectable_drop_n", f"{_D}:DEFAULT_PUNCTURE_DROP_N"),
+         lambda _, n: f"√2 × the band (the band of a difference of two smoothed samples, peak and trough), at "
+                      f"least {_num(n)} N; a drop given is used as given. A predicted drop, seen through the same "
+                      "smoothing, below it is reported as not detectable at that speed and noise"),
+    Rule("Steady phase of compare (slope)", ("analysis.compare:steady_phase", f"{_D}:FULL_SPEED_FRACTION"),
+         lambda _, f: f"the advance after a detected puncture; without one, from a puncture window past the "
+                      f"model's first puncture to the deepest point, at ≥ {_num(f)} × the stroke's speed; "
+                      "fitted to the raw force (least squares, with its standard error)"),
+    Rule("Predicted peak", ("analysis.compare:peak_as_measured", "analysis.compare:PEAK_NOISE_DRAWS"),
+         lambda _, n: f"the median, and 95 % range, over {_num(n)} seeded draws of the trial's measured noise, of "
+                      "the largest smoothed sample of prediction + noise: the measured peak's own processing"),
     Rule("Puncture: the drop happens within", (f"{_D}:PUNCTURE_WINDOW_MM", f"{_P}:SegmentOptions.puncture_window_mm"),
          _same_or_both("{} mm of tip travel after its peak", "run summary", "compare")),
     const("Puncture: not at the end of the stroke", f"{_D}:FULL_SPEED_FRACTION",
