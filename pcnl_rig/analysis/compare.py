@@ -14,7 +14,16 @@ from typing import Any
 
 import numpy as np
 
-from pcnl_rig.analysis.detection import DEFAULT_PUNCTURE_DROP_N, FULL_SPEED_FRACTION, NoiseBand, moving_average
+from pcnl_rig.analysis.detection import (
+    DEFAULT_PUNCTURE_DROP_N,
+    FULL_SPEED_FRACTION,
+    InsertionEvents,
+    NoiseBand,
+    force_at_depths,
+    insertion_events,
+    moving_average,
+    peak_as_measured,
+)
 from pcnl_rig.analysis.phases import (
     Phase,
     PunctureEvent,
@@ -23,7 +32,8 @@ from pcnl_rig.analysis.phases import (
     find_punctures,
     segment,
 )
-from pcnl_rig.analysis.predict import Predictor
+from pcnl_rig.analysis.predict import Predictor, RecordedPredictor
+from pcnl_rig.analysis.rig_trial import InsertSamples, measured_run
 from pcnl_rig.analysis.trace import NeedleTrace, RunLike
 
 
@@ -77,10 +87,15 @@ class TrialComparison:
     #: The same, on the prediction seen through the measurement's smoothing: the drops the detector could see (a
     #: moving mean over a sharp drop keeps only part of it).
     predicted_punctures_smoothed: tuple[PunctureEvent, ...] = ()
+    #: A rig trial's run-summary figures (insert phase), with the prediction's: where the peaks come from.
+    stroke: InsertionEvents | None = None
 
     @property
     def detectable_drop_n(self) -> float:
         """The smallest drop the detector reports on this trial's measured force (N)."""
+        if self.stroke is not None:
+            return self.stroke.detectable_drop_n if self.options.puncture_drop_n is None else \
+                self.options.puncture_drop_n
         if self.options.puncture_drop_n is not None:
             return self.options.puncture_drop_n
         return NoiseBand(self.seg.baseline_n, self.seg.noise_n, self.seg.smooth_n,
@@ -133,6 +148,8 @@ class TrialComparison:
         # the detector reports at this trial's noise and smoothing.
         row["puncture_detectable_drop_n"] = self.detectable_drop_n
         drops = [p.drop_n for p in self.predicted_punctures_smoothed]
+        if self.stroke is not None:  # the run summary's reading, on the insert phase's samples
+            drops = [self.stroke.predicted_drop_n] if math.isfinite(self.stroke.predicted_drop_n) else []
         row["predicted_first_drop_n"] = drops[0] if drops else float("nan")
         row["puncture_detectable"] = ("no puncture predicted" if not drops else "yes" if drops[0] >=
                                       self.detectable_drop_n else "not detectable at this speed and noise")
@@ -233,39 +250,6 @@ def first_contact_force(trace: NeedleTrace, seg: Segmentation, force: np.ndarray
     return float(force[window].max()) if window.any() else float("nan")
 
 
-#: Draws of the sensor's noise through which a prediction's peak is taken (seeded: the figure is reproducible).
-PEAK_NOISE_DRAWS = 200
-
-
-def peak_as_measured(force: np.ndarray, mask: np.ndarray, noise_n: float, smooth_n: int,
-                     seed: int = 0) -> tuple[float, float, float]:
-    """Median and 95 % range of the peak a sensor with white noise ``noise_n`` (σ per sample) would report for
-    ``force``: the largest of its samples in ``mask`` after the measurement's moving mean over ``smooth_n``.
-
-    Without noise (σ 0 or unknown) the three are the smoothed force's peak.
-    """
-    idx = np.flatnonzero(mask & np.isfinite(force))
-    nan = float("nan")
-    if idx.size == 0:
-        return nan, nan, nan
-    lo, hi = max(0, int(idx[0]) - smooth_n), min(force.size, int(idx[-1]) + smooth_n + 1)
-    seg = np.nan_to_num(force[lo:hi], nan=0.0)
-    inside = mask[lo:hi] & np.isfinite(force[lo:hi])
-    if not (math.isfinite(noise_n) and noise_n > 0):
-        peak = float(moving_average(seg, smooth_n)[inside].max())
-        return peak, peak, peak
-    rng = np.random.default_rng(seed)
-    draws = seg + rng.normal(0.0, noise_n, (PEAK_NOISE_DRAWS, seg.size))
-    if smooth_n > 1:
-        kernel = np.ones(min(smooth_n, seg.size)) / min(smooth_n, seg.size)
-        num = np.apply_along_axis(lambda r: np.convolve(r, kernel, mode="same"), 1, draws)
-        den = np.convolve(np.ones(seg.size), kernel, mode="same")  # the edges' mean over the samples there
-        draws = num / den
-    peaks = draws[:, inside].max(axis=1)
-    q = np.quantile(peaks, [0.5, 0.025, 0.975])
-    return float(q[0]), float(q[1]), float(q[2])
-
-
 def _ffill(x: np.ndarray) -> np.ndarray:
     """NaN replaced by the last finite value before it (0 at the start)."""
     ok = np.isfinite(x)
@@ -355,11 +339,31 @@ def compare_run(run: RunLike, predictor: Predictor, options: SegmentOptions | No
     A rig trial is segmented with what its recording says (:mod:`pcnl_rig.analysis.rig_trial`): the protocol's
     insertion speed, the surface at depth 0, and the punctures of its insert phase as the run summary found them.
     """
-    from pcnl_rig.analysis.rig_trial import measured_run
 
     m = measured_run(run, options, name)
     c = compare_trace(m.trace, predictor, m.options, run_metadata(run), m.punctures)
-    return replace(c, registered=m.registered)
+    c = replace(c, registered=m.registered)
+    return _with_stroke_figures(c, m.insert, predictor) if m.insert is not None else c
+
+
+def _with_stroke_figures(c: TrialComparison, ins: InsertSamples, predictor: Predictor) -> TrialComparison:
+    """A rig trial's peaks as its run summary and ``index.csv`` give them: taken on the insert phase's samples by
+    :func:`detection.insertion_events`, the prediction read at those samples (a recorded prediction on depth, at
+    the model's step, as the run summary reads it) and taken through the same noise and smoothing."""
+    if isinstance(predictor, RecordedPredictor) and "depth_mm" in predictor.frame.columns:
+        f = predictor.frame.sort_index()
+        pred = force_at_depths(f["depth_mm"].to_numpy(dtype=float), f["axial_force_n"].to_numpy(dtype=float),
+                               ins.depth_mm)
+    else:
+        pred = np.interp(ins.t_s, c.trace.t_s, np.nan_to_num(c.predicted))
+    ev = insertion_events(ins.depth_mm, ins.force_n, puncture_drop_n=c.options.puncture_drop_n,
+                          window_mm=c.options.puncture_window_mm, predicted_n=pred)
+    if not (math.isfinite(ev.peak_force_n) and math.isfinite(ev.predicted_peak_n)):
+        return c
+    measured = replace(c.measured_figures, peak_force_n=ev.peak_force_n)
+    predicted = replace(c.predicted_figures, peak_force_n=ev.predicted_peak_n, peak_low_n=ev.predicted_peak_low_n,
+                        peak_high_n=ev.predicted_peak_high_n)
+    return replace(c, measured_figures=measured, predicted_figures=predicted, stroke=ev)
 
 
 def compare_runs(runs: Sequence[RunLike], predictor: Predictor,

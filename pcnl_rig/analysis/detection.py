@@ -19,7 +19,7 @@ The rules, and why:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -103,6 +103,65 @@ def moving_average(x: np.ndarray, n: int) -> np.ndarray:
     den = np.convolve(ok.astype(float), kernel, mode="same")
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(ok, num / den, np.nan)
+
+
+def force_at_depths(curve_depth_mm: np.ndarray, curve_force_n: np.ndarray, depth_mm: np.ndarray) -> np.ndarray:
+    """A predicted insertion curve (force against depth, in time order) read at ``depth_mm``: its advancing part up
+    to its deepest point, interpolated on depth (NaN beyond it).
+
+    Read on depth, a prediction made for the protocol's trajectory meets each recorded sample where the tip was, at
+    the model's own resolution: read on time it is off by however late the arm started, and recorded at 100 Hz it
+    misses the puncture's sharp peak.
+    """
+    d = np.asarray(curve_depth_mm, dtype=float)
+    f = np.asarray(curve_force_n, dtype=float)
+    if d.size < 2:
+        return np.full(np.shape(depth_mm), np.nan)
+    deepest = int(np.argmax(d))
+    d, f = d[:deepest + 1], f[:deepest + 1]
+    # Monotone in depth (the arm never backs up while inserting): equal depths keep their last force.
+    keep = np.append(np.diff(d) > 0, True)
+    d, f = d[keep], f[keep]
+    x = np.asarray(depth_mm, dtype=float)
+    out = np.interp(x, d, f)
+    out[(x > d[-1]) | ~np.isfinite(x)] = np.nan
+    return out
+
+
+#: Draws of the sensor's noise through which a prediction's peak is taken (seeded: the figure is reproducible).
+PEAK_NOISE_DRAWS = 1000
+
+
+def peak_as_measured(force: np.ndarray, mask: np.ndarray, noise_n: float, smooth_n: int,
+                     seed: int = 0) -> tuple[float, float, float]:
+    """Median and 95 % range of the peak a sensor with white noise ``noise_n`` (σ per sample) would report for
+    ``force``: the largest of its samples in ``mask`` after the measurement's moving mean over ``smooth_n``.
+
+    Without noise (σ 0 or unknown) the three are the smoothed force's peak.
+    """
+    idx = np.flatnonzero(mask & np.isfinite(force))
+    nan = float("nan")
+    if idx.size == 0:
+        return nan, nan, nan
+    lo, hi = max(0, int(idx[0]) - smooth_n), min(force.size, int(idx[-1]) + smooth_n + 1)
+    seg = np.nan_to_num(force[lo:hi], nan=0.0)
+    inside = mask[lo:hi] & np.isfinite(force[lo:hi])
+    if not (math.isfinite(noise_n) and noise_n > 0):
+        peak = float(moving_average(seg, smooth_n)[inside].max())
+        return peak, peak, peak
+    rng = np.random.default_rng(seed)
+    draws = seg + rng.normal(0.0, noise_n, (PEAK_NOISE_DRAWS, seg.size))
+    n = min(smooth_n, seg.size)
+    if n > 1:
+        # moving_average's centred window, on every draw at once (a running sum; the edges average what is there).
+        c = np.concatenate([np.zeros((draws.shape[0], 1)), np.cumsum(draws, axis=1)], axis=1)
+        i = np.arange(seg.size)
+        lo_i = np.clip(i - n // 2, 0, seg.size)
+        hi_i = np.clip(i - n // 2 + n, 0, seg.size)
+        draws = (c[:, hi_i] - c[:, lo_i]) / (hi_i - lo_i)
+    peaks = draws[:, inside].max(axis=1)
+    q = np.quantile(peaks, [0.5, 0.025, 0.975])
+    return float(q[0]), float(q[1]), float(q[2])
 
 
 @dataclass(frozen=True)
@@ -229,25 +288,51 @@ class InsertionEvents:
     punctures: tuple[PunctureEvent, ...]  # indices refer to the samples given
     band: NoiseBand
     max_depth_mm: float
+    #: The prediction's figures through the same processing (NaN without a prediction): its peak as the sensor
+    #: would report it (median, 95 % range of the noise draws, :func:`peak_as_measured`) and the first drop of the
+    #: prediction seen through the same smoothing.
+    predicted_peak_n: float = float("nan")
+    predicted_peak_low_n: float = float("nan")
+    predicted_peak_high_n: float = float("nan")
+    predicted_drop_n: float = float("nan")
 
     @property
     def puncture_depths_mm(self) -> tuple[float, ...]:
         return tuple(p.depth_mm for p in self.punctures)
 
+    @property
+    def detectable_drop_n(self) -> float:
+        """The smallest drop the detector reports on this stroke (the default rule; N)."""
+        return self.band.detectable_drop_n
+
+    @property
+    def puncture_detectable(self) -> str:
+        """Could the sensor have seen the predicted puncture: "yes", "no" (its drop, smoothed as the measurement
+        is, is below :attr:`detectable_drop_n`), "none predicted", or "" without a prediction."""
+        if not math.isfinite(self.predicted_peak_n):
+            return ""
+        if not math.isfinite(self.predicted_drop_n):
+            return "none predicted"
+        return "yes" if self.predicted_drop_n >= self.detectable_drop_n else "no"
+
 
 def insertion_events(depth_mm: np.ndarray, force_n: np.ndarray, *, surface_mm: float = 0.0,
-                     puncture_drop_n: float | None = None,
-                     window_mm: float = PUNCTURE_WINDOW_MM) -> InsertionEvents:
+                     puncture_drop_n: float | None = None, window_mm: float = PUNCTURE_WINDOW_MM,
+                     predicted_n: np.ndarray | None = None) -> InsertionEvents:
     """Contact, punctures and peak of one insertion stroke recorded on a rig (depth registered to the surface).
 
     The samples are those of the insert phase in time order: the tip starts in air above the surface (those samples
     give the noise band), crosses ``surface_mm`` where the commanded trajectory says, and stops at depth.  Only depth
     and force are needed: the smoothing and the puncture window are set in travel (samples per mm from the depth
     steps), so the run summary (which keeps no time stamps) and ``compare`` (which reads the recording) agree.
+
+    :param predicted_n: the model's force at each sample (noise-free): its peak and first drop are then taken
+        through the same processing, so the summary, ``index.csv`` and ``compare`` set like beside like.
     """
     d = np.asarray(depth_mm, dtype=float)
     f_raw = np.asarray(force_n, dtype=float)
     ok = np.isfinite(d) & np.isfinite(f_raw)
+    pred = np.asarray(predicted_n, dtype=float)[ok] if predicted_n is not None else None
     d, f_raw = d[ok], f_raw[ok]
     nan = float("nan")
     if d.size < 4:
@@ -274,4 +359,14 @@ def insertion_events(depth_mm: np.ndarray, force_n: np.ndarray, *, surface_mm: f
     # still advances at full speed.
     full = moving_average(np.concatenate([steps, [0.0]]), 5) >= FULL_SPEED_FRACTION * per_sample
     punct = tuple(p for p in found if full[min(p.trough_index, full.size - 1)])
-    return InsertionEvents(touched, float(f[k]), float(d[k]), punct, band, float(d.max()))
+    events = InsertionEvents(touched, float(f[k]), float(d[k]), punct, band, float(d.max()))
+    if pred is None or not np.isfinite(pred[start:end + 1]).any():
+        return events
+    stroke = np.zeros(d.size, dtype=bool)
+    stroke[start:end + 1] = True
+    mid, low, high = peak_as_measured(pred, stroke, band.sigma_n, band.smooth_n)
+    smoothed = moving_average(np.nan_to_num(pred), band.smooth_n)
+    drops = [p for p in find_punctures(smoothed, d, np.arange(d.size) / per_mm, start, end + 1,
+                                       DEFAULT_PUNCTURE_DROP_N, window) if full[min(p.trough_index, full.size - 1)]]
+    return replace(events, predicted_peak_n=mid, predicted_peak_low_n=low, predicted_peak_high_n=high,
+                   predicted_drop_n=drops[0].drop_n if drops else float("nan"))

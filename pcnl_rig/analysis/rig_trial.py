@@ -64,6 +64,28 @@ def rig_insertion(run: RunLike) -> RigInsertion | None:
 MIN_INSERT_SAMPLES = 10
 
 
+@dataclass(frozen=True)
+class InsertSamples:
+    """The ``/needle`` samples of a rig trial's insert phase, as recorded: time (s), depth (mm), force (N)."""
+
+    t_s: np.ndarray
+    depth_mm: np.ndarray
+    force_n: np.ndarray
+
+
+def insert_samples(run: RunLike, ins: RigInsertion) -> InsertSamples | None:
+    """The insert phase's finite samples, or None when the phase holds too few."""
+    frame = run.topics[NEEDLE_TOPIC].sort_index()
+    t = np.asarray(frame.index, dtype=float)
+    m = (t >= ins.t_start_s) & (t < ins.t_end_s)
+    d = frame["depth_mm"].to_numpy(dtype=float)[m]
+    f = frame["axial_force_n"].to_numpy(dtype=float)[m]
+    ok = np.isfinite(d) & np.isfinite(f)
+    if ok.sum() < MIN_INSERT_SAMPLES:
+        return None
+    return InsertSamples(t[m][ok], d[ok], f[ok])
+
+
 def insert_phase_events(run: RunLike, ins: RigInsertion,
                         options: SegmentOptions | None = None) -> tuple[InsertionEvents, np.ndarray] | None:
     """:func:`insertion_events` of the ``/needle`` samples of the insert phase, as recorded (not retimed), and the
@@ -73,16 +95,11 @@ def insert_phase_events(run: RunLike, ins: RigInsertion,
         defaults are the run summary's, so that without them both report the same punctures.
     """
     opt = options or SegmentOptions()
-    frame = run.topics[NEEDLE_TOPIC].sort_index()
-    t = np.asarray(frame.index, dtype=float)
-    m = (t >= ins.t_start_s) & (t < ins.t_end_s)
-    d = frame["depth_mm"].to_numpy(dtype=float)[m]
-    f = frame["axial_force_n"].to_numpy(dtype=float)[m]
-    ok = np.isfinite(d) & np.isfinite(f)
-    if ok.sum() < MIN_INSERT_SAMPLES:
+    s = insert_samples(run, ins)
+    if s is None:
         return None
-    return (insertion_events(d[ok], f[ok], puncture_drop_n=opt.puncture_drop_n, window_mm=opt.puncture_window_mm),
-            t[m][ok])
+    return (insertion_events(s.depth_mm, s.force_n, puncture_drop_n=opt.puncture_drop_n,
+                             window_mm=opt.puncture_window_mm), s.t_s)
 
 
 def punctures_on_trace(ev: InsertionEvents, t_samples: np.ndarray, trace: NeedleTrace) -> list[PunctureEvent]:
@@ -107,6 +124,8 @@ class MeasuredRun:
     punctures: list[PunctureEvent] | None = None
     #: The depth is registered to the surface (a rig trial).
     registered: bool = False
+    #: A rig trial's insert-phase samples: the run summary's figures are taken on them, and so are compare's.
+    insert: InsertSamples | None = None
 
 
 def measured_run(run: RunLike, options: SegmentOptions | None = None, name: str | None = None) -> MeasuredRun:
@@ -121,4 +140,4 @@ def measured_run(run: RunLike, options: SegmentOptions | None = None, name: str 
     ev, t_samples = found
     return MeasuredRun(trace, replace(opt, surface_depth_mm=0.0, speed_mm_s=ins.speed_mm_s,
                                       stroke_window_s=(ins.t_start_s, ins.t_end_s)),
-                       punctures_on_trace(ev, t_samples, trace), registered=True)
+                       punctures_on_trace(ev, t_samples, trace), registered=True, insert=insert_samples(run, ins))

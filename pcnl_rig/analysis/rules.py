@@ -126,7 +126,7 @@ RULES: list[Rule] = [
          lambda _, f: f"the advance after a detected puncture; without one, from a puncture window past the "
                       f"model's first puncture to the deepest point, at ≥ {_num(f)} × the stroke's speed; "
                       "fitted to the raw force (least squares, with its standard error)"),
-    Rule("Predicted peak", ("analysis.compare:peak_as_measured", "analysis.compare:PEAK_NOISE_DRAWS"),
+    Rule("Predicted peak", (f"{_D}:peak_as_measured", f"{_D}:PEAK_NOISE_DRAWS"),
          lambda _, n: f"the median, and 95 % range, over {_num(n)} seeded draws of the trial's measured noise, of "
                       "the largest smoothed sample of prediction + noise: the measured peak's own processing"),
     Rule("Puncture: the drop happens within", (f"{_D}:PUNCTURE_WINDOW_MM", f"{_P}:SegmentOptions.puncture_window_mm"),

@@ -51,13 +51,16 @@ def _print_summary(s: RunSummary) -> None:
     start = s.run_start
     colour = {"success": "green", "abort": "yellow", "fail": "red", "crashed": "bold red"}.get(s.status, "white")
     console.print(f"[bold]{s.path}[/]  ({s.file_size / 1e6:.2f} MB)")
-    console.print(f"status: [{colour}]{s.status}[/]" + (f" — {s.run_stop.get('reason', '')}" if s.run_stop else ""))
+    reason = (s.run_stop or {}).get("reason", "")
+    console.print(f"status: [{colour}]{s.status}[/]" + (f" — {reason}" if reason else ""))
     for key in ("run_id", "operator", "protocol", "protocol_name", "protocol_hash", "rig", "gel_batch"):
         if key in start:
             console.print(f"{key}: {start[key]}", highlight=False)
     console.print(f"duration: {s.duration_s:.3f} s")
     if s.crashed:
         console.print(f"[bold red]crashed:[/] {s.recovery_note}", highlight=False)
+    for line in _figure_lines(s.run_stop or {}):
+        console.print(line, highlight=False)
     if s.run_stop and s.run_stop.get("dropped_total"):
         console.print(f"[yellow]dropped by the recorder:[/] {s.run_stop.get('dropped')}")
     table = Table(show_header=True, header_style="bold")
@@ -76,3 +79,30 @@ def _print_summary(s: RunSummary) -> None:
     console.print(table)
     if s.attachments:
         console.print("attachments: " + ", ".join(s.attachments), highlight=False)
+
+
+def _figure_lines(stop: dict[str, object]) -> list[str]:
+    """The trial's headline figures as its run summary and ``index.csv`` give them (from ``run_stop``)."""
+    def num(key: str, digits: int = 2) -> str | None:
+        v = stop.get(key)
+        return f"{v:.{digits}f}" if isinstance(v, int | float) and v == v else None  # NaN is not a figure
+
+    lines = []
+    peak, model = num("peak_force_n"), num("model_peak_n")
+    if peak is not None:
+        at = num("peak_depth_mm", 1)
+        text = f"peak force: {peak} N" + (f" at {at} mm" if at else "")
+        if model is not None:
+            lo, hi = num("model_peak_low_n"), num("model_peak_high_n")
+            text += f"; model {model} N (95 % of the sensor's noise draws: {lo}–{hi} N; the same smoothing)"
+        lines.append(text)
+    depths = stop.get("puncture_depths_mm")
+    if depths:
+        lines.append(f"punctures at: {depths} mm")
+    elif stop.get("puncture_detectable") == "no":
+        lines.append(f"punctures: none found; the model's drop is below what the sensor resolves at this speed and "
+                     f"noise (smallest detectable drop {num('detectable_drop_n')} N)")
+    steady = num("steady_mean_force_n")
+    if steady is not None:
+        lines.append(f"steady-phase mean force: {steady} N")
+    return lines

@@ -13,7 +13,8 @@ from pcnl_rig.recording.recorder import RecordingError
 INDEX_COLUMNS = (
     "trial", "site", "speed_mm_s", "depth_mm", "repeat", "status", "reason", "file", "peak_force_n",
     "peak_depth_mm", "puncture_depth_mm", "n_punctures", "puncture_depths_mm", "steady_mean_force_n", "max_depth_mm",
-    "predicted_peak_n", "trip_monitor", "trip_value", "trip_limit", "stop_latency_ms", "overshoot_mm", "retracted",
+    "predicted_peak_n", "model_peak_n", "model_peak_low_n", "model_peak_high_n", "detectable_drop_n",
+    "puncture_detectable", "trip_monitor", "trip_value", "trip_limit", "stop_latency_ms", "overshoot_mm", "retracted",
     "needle_left", "start_wall_ns", "duration_s",
 )
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pcnl_rig.analysis.detection import force_at_depths
 from pcnl_rig.experiment.plan import Trial, trial_order
 from pcnl_rig.experiment.protocol import Protocol
 from pcnl_rig.model.insertion import simulate_insertion
@@ -27,6 +28,10 @@ class PredictedCurve:
     @property
     def peak_n(self) -> float:
         return float(np.max(self.axial_force_n)) if self.axial_force_n.size else 0.0
+
+    def at_depths(self, depth_mm: np.ndarray) -> np.ndarray:
+        """The curve's force at each recorded depth of an insertion (:func:`detection.force_at_depths`)."""
+        return force_at_depths(self.depth_mm, self.axial_force_n, depth_mm)
 
 
 def model_params(model: str) -> ModelParams:

@@ -171,7 +171,9 @@ class TrialSteps:
             deepest = r.fusion.insertion_deepest_mm
             samples = r.fusion.take_insertion()
             result.insertion = samples
-            result.metrics = insertion_metrics(samples[:, 0], samples[:, 1], trial.depth_mm, deepest)
+            curve = r.curves.get(trial.index)
+            predicted = curve.at_depths(samples[:, 0]) if curve is not None else None
+            result.metrics = insertion_metrics(samples[:, 0], samples[:, 1], trial.depth_mm, deepest, predicted)
         elif phase.target is not None:
             r._move(phase, rec, trial)
         else:
@@ -193,13 +195,13 @@ class TrialSteps:
                     "samples there are", trial.label, FORCE_CATCH_UP_S)
 
     def _record_prediction(self, trial: Trial, rec: Recorder) -> None:
-        """The model's curve on ``/model/prediction``, its time zero at the start of the insertion (~100 Hz)."""
+        """The model's curve on ``/model/prediction``, its time zero at the start of the insertion, at the model's
+        own step: ``compare`` reads it on depth, and at 100 Hz it missed the puncture's sharp peak."""
         curve = self.r.curves.get(trial.index)
         if curve is None or curve.t_s.size < 2:
             return
         t0 = monotonic_ns()
-        step = max(1, round(0.01 / float(curve.t_s[1] - curve.t_s[0])))
-        for i in range(0, curve.t_s.size, step):
+        for i in range(curve.t_s.size):
             rec.record_prediction(t0 + int(float(curve.t_s[i]) * 1e9), depth_mm=float(curve.depth_mm[i]),
                                   axial_force_n=float(curve.axial_force_n[i]))
 
