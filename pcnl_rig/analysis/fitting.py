@@ -29,6 +29,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import optimize, stats
+from threadpoolctl import threadpool_limits
 
 from pcnl_rig.analysis.okamura import UNITS, OkamuraParams
 from pcnl_rig.analysis.phases import Phase, PunctureEvent, Segmentation, SegmentOptions, segment
@@ -70,6 +71,8 @@ class OkamuraFit:
     notes: tuple[str, ...] = field(default=())
     #: Fitted parameters these runs do not pin down: interval wider than the value, or the value on its bound.
     poorly_determined: tuple[str, ...] = field(default=())
+    #: The least-squares solution (shared parameter names, full vector), to start refits of a subset from.
+    solution: tuple[tuple[str, ...], np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     def table(self) -> list[dict[str, object]]:
         """Rows ``name, value, stderr, ci_low, ci_high, unit, fitted`` for printing and reports."""
@@ -295,6 +298,17 @@ def _solve(problem: _Problem, p0: np.ndarray, bounds: tuple[np.ndarray, np.ndarr
     return np.asarray(res.x)
 
 
+def _warm_start(problem: _Problem, warm: tuple[OkamuraFit, Sequence[int]]) -> np.ndarray | None:
+    """The superset fit's solution restricted to these runs; None when its layout differs (other velocity terms)."""
+    fit, runs = warm
+    if fit.solution is None or fit.solution[0] != tuple(problem.names):
+        return None
+    names, full = fit.solution
+    k, n = len(names), (full.size - len(names)) // 3
+    idx = np.asarray(runs, dtype=int)
+    return np.concatenate([full[:k], full[k + idx], full[k + n + idx], full[k + 2 * n + idx]])
+
+
 def _reweight(problem: _Problem, p: np.ndarray) -> dict[str, float]:
     """Weight each phase by 1 / (σ·√inflation) of its residuals; returns the unweighted RMS per phase."""
     rms: dict[str, float] = {}
@@ -325,6 +339,15 @@ def fit_okamura(traces: Sequence[NeedleTrace], options: SegmentOptions | None = 
         between-run estimate covers that.
     :raises RigError: when no run has a puncture, or there is too little data.
     """
+    # One BLAS thread: the fit's matrices are a few thousand rows by tens of columns, where threads only cost, and
+    # on the 2-core machine beside another numpy process (a benchmark, the test suite) OpenBLAS's threads fought
+    # over the cores: the same 12-run fit took 108 s instead of 2 s.
+    with threadpool_limits(1, user_api="blas"):
+        return _fit_okamura(traces, options, segmentations, lead_mm, jackknife)
+
+
+def _fit_okamura(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
+                 segmentations: Sequence[Segmentation] | None, lead_mm: float, jackknife: bool) -> OkamuraFit:
     segs = list(segmentations) if segmentations is not None else [segment(t, options) for t in traces]
     if not traces:
         raise RigError("fit: no runs given")
@@ -372,7 +395,7 @@ def _widen_by_jackknife(fit: OkamuraFit, traces: Sequence[NeedleTrace], options:
         keep = [j for j in range(n) if j != i]
         try:
             sub = _fit([traces[j] for j in keep], options, [segs[j] for j in keep], lead_mm,
-                       shared_puncture=shared_puncture)
+                       shared_puncture=shared_puncture, warm=(fit, keep))
         except RigError:
             return fit  # a run the fit cannot do without (e.g. the only puncture): keep the Jacobian intervals
         for k in samples:
@@ -417,12 +440,14 @@ def _fit_state(traces: Sequence[NeedleTrace], segs: Sequence[Segmentation], lead
 
 def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
          segmentations: Sequence[Segmentation] | None, lead_mm: float, *, shared_puncture: bool = False,
-         state_out: list[_FitState] | None = None) -> OkamuraFit:
+         state_out: list[_FitState] | None = None, warm: tuple[OkamuraFit, Sequence[int]] | None = None) -> OkamuraFit:
     """The joint fit.
 
     :param shared_puncture: the runs' punctures are one fitted depth below their contacts (see
         :func:`_fit_profiled`), not detected one by one: the threshold's interval is the fit's, not between-run.
     :param state_out: receives the fit's :class:`_FitState`.
+    :param warm: a fit of a superset of these runs and the indices of these runs in it: its solution starts this
+        one (a jackknife's refits converge in a few iterations instead of a hundred).
     """
     if not traces:
         raise RigError("fit: no runs given")
@@ -474,7 +499,8 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
     shared_lo = np.array([-np.inf if n == "a2_n_per_mm2" else 0.0 for n in problem.names])
     lo = np.concatenate([shared_lo, floor, -free, -free])
     hi = np.concatenate([np.full(k, np.inf), detected + 0.05 * lead_mm, free, free])
-    p = _solve(problem, _initial(problem, data), (lo, hi))
+    start = _warm_start(problem, warm) if warm is not None else None
+    p = _solve(problem, _initial(problem, data) if start is None else start, (lo, hi))
     _reweight(problem, p)
     p = _solve(problem, p, (lo, hi))
     rms = _reweight(problem, p)
@@ -520,7 +546,8 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
     order = ("a1_n_per_mm", "a2_n_per_mm2", "puncture_force_n", "puncture_depth_mm", "cutting_force_n",
              "friction_n_per_mm", "damping_n_s_per_mm2", "retract_friction_n_per_mm", "retract_damping_n_s_per_mm2")
     fit = OkamuraFit(params=params, estimates={o: estimates[o] for o in order}, runs=tuple(t.name for t in traces),
-                     contact_depths_mm=contact, residual_rms_n=rms, n_samples=counts, notes=tuple(notes))
+                     contact_depths_mm=contact, residual_rms_n=rms, n_samples=counts, notes=tuple(notes),
+                     solution=(tuple(problem.names), p.copy()))
     return fit
 
 
