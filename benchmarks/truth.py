@@ -133,6 +133,8 @@ class SeriesResult:
     #: The speeds of the fitted runs' phases (mm/s): the insertion's (when there is one) and the retraction's.
     speeds: dict[str, float] = field(default_factory=dict)
     held_out: list[tuple[TrialComparison, TrialTruth]] = field(default_factory=list)
+    #: The model's axial force at each fitted trial's first puncture (N): what the fit's threshold measures.
+    puncture_force_n: float = math.nan
 
 
 def true_drops(truth: TrialTruth, smooth_n: int) -> list[tuple[float, float, float]]:
@@ -220,6 +222,7 @@ def run_set(set_name: str, n_series: int, speeds: Sequence[float], depths: Seque
             "retract": float(np.median([v["retract"] for v in fitted_speeds]))})
         if fit is not None:
             res.held_out = list(zip(fit.holdout_model, [truths[i] for i in hold_idx], strict=True))
+        res.puncture_force_n = float(np.nanmean([force_at_puncture(truths[i]) for i in fit_idx]))
         series_out.append(res)
         if not keep:
             shutil.rmtree(folder)
@@ -247,8 +250,21 @@ def table(title: str, header: Sequence[str], rows: Sequence[Sequence[str]]) -> N
 VELOCITY_TERM = {"friction_n_per_mm": "damping_n_s_per_mm2", "retract_friction_n_per_mm": "retract_damping_n_s_per_mm2"}
 
 
-def true_value(truth: Any, key: str, fit: FitResult, speeds: dict[str, float]) -> float:
+def force_at_puncture(truth: TrialTruth) -> float:
+    """The model's axial force at the trial's first puncture: the loading force the fit's threshold measures (the
+    model's own threshold is on the elastic contact force; the axial force also holds the tip's damping)."""
+    if not truth.punctures:
+        return math.nan
+    t = truth.punctures[0].t_s
+    before = (truth.model_t_s <= t + 1e-9) & (truth.model_t_s >= t - 0.05)
+    return float(np.max(truth.model_force_n[before])) if before.any() else math.nan
+
+
+def true_value(truth: Any, key: str, fit: FitResult, speeds: dict[str, float],
+               puncture_force_n: float = math.nan) -> float:
     """The truth of what the fit reports as ``key`` in this series (see :data:`VELOCITY_TERM`)."""
+    if key == "puncture_force_n" and math.isfinite(puncture_force_n):
+        return puncture_force_n
     value = float(getattr(truth, key))
     damping = VELOCITY_TERM.get(key)
     if damping is not None and fit.fit.estimates[damping].method == "fixed":
@@ -265,16 +281,16 @@ def phase_speeds(run: Run) -> dict[str, float]:
 
 def table_parameters(set_name: str, series: list[SeriesResult]) -> None:
     truth = from_model_params(TRUTH_SETS[set_name])
-    fits = [(s.fit, s.speeds) for s in series if s.fit is not None]
+    fits = [(s.fit, s.speeds, s.puncture_force_n) for s in series if s.fit is not None]
     failed = [s.fit_error for s in series if s.fit is None]
     rows = []
     for key, label in PARAMETERS:
         plain = float(getattr(truth, key))
         vals, errs, halves, effective = [], [], [], set()
         covered = with_ci = undetermined = fixed = poor = 0
-        for f, speeds in fits:
+        for f, speeds, fp in fits:
             e = f.fit.estimates[key]
-            true = true_value(truth, key, f, speeds)
+            true = true_value(truth, key, f, speeds, fp)
             effective.add(round(true, 12))
             vals.append(e.value)
             errs.append(e.value - true)
@@ -299,7 +315,8 @@ def table_parameters(set_name: str, series: list[SeriesResult]) -> None:
           ["parameter", "truth", "mean est.", "mean error", "median ±95%", "coverage", "not det.", "fixed", "poor"],
           rows)
     print("   truth: params_map.from_model_params of the true set; (x*): C + b·v at the phase's one speed, where "
-          "the fit fixed b at 0 (errors and coverage against it)")
+          "the fit fixed b at 0 (errors and coverage against it); puncture force: the model's axial force at the "
+          "fitted trials' first puncture (its threshold is on the elastic part)")
     if TRUTH_SETS[set_name].tissue.layers[1:]:
         print("   the true set has more than one layer: the truth is its first layer's (the fit has one layer)")
     for msg in sorted(set(failed))[:3]:

@@ -132,10 +132,14 @@ def force_at_depths(curve_depth_mm: np.ndarray, curve_force_n: np.ndarray, depth
 PEAK_NOISE_DRAWS = 1000
 
 
-def peak_as_measured(force: np.ndarray, mask: np.ndarray, noise_n: float, smooth_n: int,
-                     seed: int = 0) -> tuple[float, float, float]:
+def peak_as_measured(force: np.ndarray, mask: np.ndarray, noise_n: float, smooth_n: int, seed: int = 0, *,
+                     offset_n: float = 0.0, offset_sd_n: float = 0.0) -> tuple[float, float, float]:
     """Median and 95 % range of the peak a sensor with white noise ``noise_n`` (σ per sample) would report for
     ``force``: the largest of its samples in ``mask`` after the measurement's moving mean over ``smooth_n``.
+
+    :param offset_n: the zero error the record shows (its force at rest), added to every draw.
+    :param offset_sd_n: how well that offset is known (σ), drawn once per draw: a zero taken on a hundred samples
+        is off by a few hundredths of a newton, and that moves the whole stroke, its peak with it.
 
     Without noise (σ 0 or unknown) the three are the smoothed force's peak.
     """
@@ -146,11 +150,14 @@ def peak_as_measured(force: np.ndarray, mask: np.ndarray, noise_n: float, smooth
     lo, hi = max(0, int(idx[0]) - smooth_n), min(force.size, int(idx[-1]) + smooth_n + 1)
     seg = np.nan_to_num(force[lo:hi], nan=0.0)
     inside = mask[lo:hi] & np.isfinite(force[lo:hi])
+    seg = seg + (offset_n if math.isfinite(offset_n) else 0.0)
     if not (math.isfinite(noise_n) and noise_n > 0):
         peak = float(moving_average(seg, smooth_n)[inside].max())
         return peak, peak, peak
     rng = np.random.default_rng(seed)
     draws = seg + rng.normal(0.0, noise_n, (PEAK_NOISE_DRAWS, seg.size))
+    if math.isfinite(offset_sd_n) and offset_sd_n > 0:
+        draws += rng.normal(0.0, offset_sd_n, (PEAK_NOISE_DRAWS, 1))
     n = min(smooth_n, seg.size)
     if n > 1:
         # moving_average's centred window, on every draw at once (a running sum; the edges average what is there).
@@ -364,7 +371,10 @@ def insertion_events(depth_mm: np.ndarray, force_n: np.ndarray, *, surface_mm: f
         return events
     stroke = np.zeros(d.size, dtype=bool)
     stroke[start:end + 1] = True
-    mid, low, high = peak_as_measured(pred, stroke, band.sigma_n, band.smooth_n)
+    # The stroke's force at rest in air is the zero's error; the median of those samples knows it to ~1.25 σ/√n.
+    n_air = max(1, quiet.stop - (quiet.start or 0))
+    mid, low, high = peak_as_measured(pred, stroke, band.sigma_n, band.smooth_n, offset_n=band.baseline_n,
+                                      offset_sd_n=1.2533 * band.sigma_n / math.sqrt(n_air))
     smoothed = moving_average(np.nan_to_num(pred), band.smooth_n)
     drops = [p for p in find_punctures(smoothed, d, np.arange(d.size) / per_mm, start, end + 1,
                                        DEFAULT_PUNCTURE_DROP_N, window) if full[min(p.trough_index, full.size - 1)]]

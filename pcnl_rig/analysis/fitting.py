@@ -352,11 +352,12 @@ def _fit_okamura(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
     if not traces:
         raise RigError("fit: no runs given")
     if any(s.first_puncture is None for s in segs):
-        return _bound_and_flag(_fit_profiled(traces, segs, options, lead_mm, jackknife))
-    fit = _fit(traces, options, segs, lead_mm)
-    if jackknife and len(traces) >= 3:
-        fit = _widen_by_jackknife(fit, traces, options, segs, lead_mm)
-    return _bound_and_flag(fit)
+        fit, used = _fit_profiled(traces, segs, options, lead_mm, jackknife)
+    else:
+        fit, used = _fit(traces, options, segs, lead_mm), segs
+        if jackknife and len(traces) >= 3:
+            fit = _widen_by_jackknife(fit, traces, options, segs, lead_mm)
+    return _bound_and_flag(_flag_lack_of_fit(fit, traces, used, lead_mm))
 
 
 #: Parameters that cannot be negative (stiffness, cutting force, friction, damping, puncture threshold and depth).
@@ -376,7 +377,8 @@ def _bound_and_flag(fit: OkamuraFit) -> OkamuraFit:
         if k in NONNEGATIVE and e.ci_low < 0:
             est[k] = replace(e, ci_low=0.0)
         half = 0.5 * (e.ci_high - e.ci_low)
-        if not np.isfinite(half) or half > POOR_RELATIVE * abs(e.value) or (k in NONNEGATIVE and e.value <= 0):
+        if not np.isfinite(half) or half > POOR_RELATIVE * abs(e.value) or (k in NONNEGATIVE and e.value <= 0) \
+                or e.method.endswith("lack-of-fit"):
             poor.append(k)
     notes = list(fit.notes)
     if poor:
@@ -418,8 +420,7 @@ def _widen_by_jackknife(fit: OkamuraFit, traces: Sequence[NeedleTrace], options:
     if changed:
         notes.append(f"leave-one-run-out jackknife intervals (wider than the Jacobian's: the runs differ by more "
                      f"than their noise) for: {', '.join(changed)}")
-    return OkamuraFit(fit.params, widened, fit.runs, fit.contact_depths_mm, fit.residual_rms_n, fit.n_samples,
-                      tuple(notes))
+    return replace(fit, estimates=widened, notes=tuple(notes))
 
 
 @dataclass(frozen=True)
@@ -633,7 +634,7 @@ def _chi2_at(traces: Sequence[NeedleTrace], segs: Sequence[Segmentation], depth_
 
 
 def _fit_profiled(traces: Sequence[NeedleTrace], segs: list[Segmentation], options: SegmentOptions | None,
-                  lead_mm: float, jackknife: bool) -> OkamuraFit:
+                  lead_mm: float, jackknife: bool) -> tuple[OkamuraFit, list[Segmentation]]:
     """The fit when the puncture is not seen in every run: its depth below the contact is profiled.
 
     On the FT300 at 100 Hz the gel's ~1 N puncture drop lies near or inside the noise band, so a detector finds it in
@@ -650,7 +651,7 @@ def _fit_profiled(traces: Sequence[NeedleTrace], segs: list[Segmentation], optio
     grid = _profile_grid(min(strokes) - _PROFILE_TAIL_MM)
     unpunctured = [replace(s, punctures=()) for s in segs]
     if grid.size < 3:
-        return _fit(traces, options, unpunctured, lead_mm)  # too short a stroke to tell: one loading curve
+        return _fit(traces, options, unpunctured, lead_mm), unpunctured  # too short a stroke: one loading curve
     best = 2.0 if grid[-1] > 2.0 else float(grid[grid.size // 2])
     chi2 = np.zeros(grid.size)
     for _ in range(2):  # contact depths and weights from a full fit at the current best, then the profile again
@@ -663,7 +664,7 @@ def _fit_profiled(traces: Sequence[NeedleTrace], segs: list[Segmentation], optio
     if hi_mm >= grid[-1] and best >= grid[-1] - 2.0:
         # The best reading has no puncture within the strokes: one loading curve (the detections, some runs' only,
         # are not borne out by the others).
-        return _fit(traces, options, unpunctured, lead_mm)
+        return _fit(traces, options, unpunctured, lead_mm), unpunctured
 
     def at(depth: float) -> tuple[list[Segmentation], OkamuraFit]:
         s = [_puncture_at_depth(t, sg, depth) for t, sg in zip(traces, segs, strict=True)]
@@ -702,7 +703,95 @@ def _fit_profiled(traces: Sequence[NeedleTrace], segs: list[Segmentation], optio
                      "stiffness and puncture threshold are not determined by these runs")
         for k in ("a1_n_per_mm", "a2_n_per_mm2", "puncture_force_n"):
             est[k] = _undetermined(est[k].value)
-    return replace(fit, params=_params_of(est), estimates=est, notes=tuple(notes))
+    return replace(fit, params=_params_of(est), estimates=est, notes=tuple(notes)), best_segs
+
+
+#: Width of the depth bins over which the advance's residuals are averaged for the lack-of-fit check (mm).
+LACK_OF_FIT_BIN_MM = 5.0
+#: The check's significance: below this p-value the advance departs from the structure more than noise explains.
+LACK_OF_FIT_P = 1e-4
+#: The advance's force parameters, which a lack of fit leaves describing an average rather than one tissue.
+_ADVANCE_PARAMETERS = ("cutting_force_n", "friction_n_per_mm", "damping_n_s_per_mm2")
+_RETRACTION_PARAMETERS = ("retract_friction_n_per_mm", "retract_damping_n_s_per_mm2")
+
+
+def _flag_lack_of_fit(fit: OkamuraFit, traces: Sequence[NeedleTrace], segs: Sequence[Segmentation],
+                      lead_mm: float) -> OkamuraFit:
+    """Test whether the advance's and the retraction's residuals, averaged over depth bins and pooled over runs, stay
+    within what their own scatter allows (χ² over the bins); where they do not, the one-layer structure does not
+    describe the tissue (a second layer, a change of gel), and its cutting force and friction are an average, not a
+    property: their intervals say nothing of that, so the parameters are reported as poorly determined, with a note.
+
+    On a two-layer tissue recorded on the simulated rig the fit otherwise gave a cutting force of 0.25 N [0.19, 0.31]
+    for layers of 0.5 and 1.0 N, without a word.
+    """
+    if fit.solution is None:
+        return fit
+    names, p = fit.solution
+    data = [_RunData(t, s, t.force_n - s.baseline_n) for t, s in zip(traces, segs, strict=True)]
+    blocks = _blocks(data, lead_mm)
+    problem = _Problem(blocks, len(data), "damping_n_s_per_mm2" in names, "retract_friction_n_per_mm" in names,
+                       linear_loading="a2_n_per_mm2" not in names,
+                       retract_speeds="retract_damping_n_s_per_mm2" in names)
+    if tuple(problem.names) != tuple(names):
+        return fit
+    est, notes = dict(fit.estimates), list(fit.notes)
+    for stage, label, keys in (("advance", "steady advance", _ADVANCE_PARAMETERS),
+                               ("retraction", "retraction", _RETRACTION_PARAMETERS)):
+        found = _depth_bin_chi2(problem, p, [b for b in blocks if b.stage == stage])
+        if found is None:
+            continue
+        chi2, used, worst = found
+        notes.append(f"the {label} departs from the one-layer structure more than its noise allows (χ² = {chi2:.0f} "
+                     f"over {used} depth bins of {LACK_OF_FIT_BIN_MM:g} mm, most at {worst:g}–"
+                     f"{worst + LACK_OF_FIT_BIN_MM:g} mm below the contact): a second layer or a change of tissue? "
+                     "Its force parameters are then an average over the depth, and their intervals do not cover that")
+        for k in keys:
+            if est[k].fitted:
+                est[k] = replace(est[k], method=f"{est[k].method}+lack-of-fit")
+    return replace(fit, estimates=est, notes=tuple(notes))
+
+
+def _without_line(x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``r`` less its least-squares line in ``x`` (as is when too short or too narrow to fit one)."""
+    if x.size < 3 or np.ptp(x) <= 0:
+        return r - r.mean() if r.size else r
+    a = np.column_stack([np.ones_like(x), x])
+    return r - a @ np.linalg.lstsq(a, r, rcond=None)[0]
+
+
+def _depth_bin_chi2(problem: _Problem, p: np.ndarray, blocks: list[_Block]) -> tuple[float, int, float] | None:
+    """(χ², bins used, start of the worst bin in mm) when the blocks' residuals depart from the structure over depth
+    (p < :data:`LACK_OF_FIT_P`), else None."""
+    if not blocks:
+        return None
+    xs = [b.depth - p[problem.n_shared + b.run] for b in blocks]
+    # Each run's own straight line in depth taken out first: runs that differ in their friction (real tissue does,
+    # the jackknife covers that) leave lines, a second layer leaves a step or a bend common to the runs that reach it.
+    res = [_without_line(xi, problem.block_residual(p, b) / b.weight) for xi, b in zip(xs, blocks, strict=True)]
+    x, r = np.concatenate(xs), np.concatenate(res)
+    bins = np.floor(x / LACK_OF_FIT_BIN_MM).astype(int)
+    # The scatter the bin means are held to: the residuals about their own bin's mean (the noise, and whatever
+    # varies within a bin), not about the structure, whose misfit would otherwise inflate its own yardstick.
+    means = {int(k): float(r[bins == k].mean()) for k in np.unique(bins)}
+    within = [ri - np.array([means[int(k)] for k in np.floor(xi / LACK_OF_FIT_BIN_MM).astype(int)])
+              for ri, xi in zip(res, xs, strict=True)]
+    rho = _lag1(within)
+    w = np.concatenate(within)
+    scale = float(np.mean(w * w)) * (1 + rho) / (1 - rho)
+    chi2, used, worst, worst_z = 0.0, 0, 0.0, 0.0
+    for k in np.unique(bins):
+        m = bins == k
+        if m.sum() >= 10 and scale > 0:
+            z2 = float(r[m].mean() ** 2 / (scale / m.sum()))
+            chi2 += z2
+            used += 1
+            if z2 > worst_z:
+                worst, worst_z = float(k) * LACK_OF_FIT_BIN_MM, z2
+    dof = used - 2  # the force at the contact and the friction per length take two
+    if dof < 2 or stats.chi2.sf(chi2, dof) >= LACK_OF_FIT_P:
+        return None
+    return chi2, used, worst
 
 
 def _params_of(estimates: dict[str, Estimate]) -> OkamuraParams:
