@@ -128,6 +128,12 @@ def force_at_depths(curve_depth_mm: np.ndarray, curve_force_n: np.ndarray, depth
     return out
 
 
+#: How far the sensor's zero wanders during one stroke (σ, N): the FT300 drifts by up to 0.3 N/min and wanders by
+#: a few newtons over tens of minutes (the reference; the double models both), i.e. a tenth of a newton or so in the
+#: 10–20 s between a trial's zeroing and its deepest point.  Left out, the model's peak range held 72 % of the
+#: measured peaks at 5 mm/s on the simulated rig (benchmarks/truth.py), for 95 % stated.
+ZERO_DRIFT_SD_N = 0.1
+
 #: Draws of the sensor's noise through which a prediction's peak is taken (seeded: the figure is reproducible).
 PEAK_NOISE_DRAWS = 1000
 
@@ -371,10 +377,12 @@ def insertion_events(depth_mm: np.ndarray, force_n: np.ndarray, *, surface_mm: f
         return events
     stroke = np.zeros(d.size, dtype=bool)
     stroke[start:end + 1] = True
-    # The stroke's force at rest in air is the zero's error; the median of those samples knows it to ~1.25 σ/√n.
+    # The stroke's force at rest in air is the zero's error; the median of those samples knows it to ~1.25 σ/√n,
+    # and the zero moves on while the needle is in the gel (the sensor's drift).
     n_air = max(1, quiet.stop - (quiet.start or 0))
     mid, low, high = peak_as_measured(pred, stroke, band.sigma_n, band.smooth_n, offset_n=band.baseline_n,
-                                      offset_sd_n=1.2533 * band.sigma_n / math.sqrt(n_air))
+                                      offset_sd_n=math.hypot(1.2533 * band.sigma_n / math.sqrt(n_air),
+                                                             ZERO_DRIFT_SD_N))
     smoothed = moving_average(np.nan_to_num(pred), band.smooth_n)
     drops = [p for p in find_punctures(smoothed, d, np.arange(d.size) / per_mm, start, end + 1,
                                        DEFAULT_PUNCTURE_DROP_N, window) if full[min(p.trough_index, full.size - 1)]]

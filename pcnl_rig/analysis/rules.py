@@ -126,9 +126,11 @@ RULES: list[Rule] = [
          lambda _, f: f"the advance after a detected puncture; without one, from a puncture window past the "
                       f"model's first puncture to the deepest point, at ≥ {_num(f)} × the stroke's speed; "
                       "fitted to the raw force (least squares, with its standard error)"),
-    Rule("Predicted peak", (f"{_D}:peak_as_measured", f"{_D}:PEAK_NOISE_DRAWS"),
-         lambda _, n: f"the median, and 95 % range, over {_num(n)} seeded draws of the trial's measured noise, of "
-                      "the largest smoothed sample of prediction + noise: the measured peak's own processing"),
+    Rule("Predicted peak", (f"{_D}:peak_as_measured", f"{_D}:PEAK_NOISE_DRAWS", f"{_D}:ZERO_DRIFT_SD_N"),
+         lambda _, n, z: f"the median, and 95 % range, over {_num(n)} seeded draws of the trial's measured noise, "
+                         "of the largest smoothed sample of prediction + noise: the measured peak's own processing; "
+                         "a rig trial's draws add the zero error its samples in air show, that error's own "
+                         f"uncertainty and the sensor's drift during the stroke (σ {_num(z)} N)"),
     Rule("Puncture: the drop happens within", (f"{_D}:PUNCTURE_WINDOW_MM", f"{_P}:SegmentOptions.puncture_window_mm"),
          _same_or_both("{} mm of tip travel after its peak", "run summary", "compare")),
     const("Puncture: not at the end of the stroke", f"{_D}:FULL_SPEED_FRACTION",

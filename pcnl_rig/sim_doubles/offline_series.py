@@ -748,8 +748,7 @@ def _simulate_trial(path: Path, trial: Trial, plan: Plan, meta: RunMetadata, par
                           offset=list(result.offset.as_tuple()))
             elif phase.name == "insert":
                 t_pred = t + 15_000  # the model's curve on /model/prediction, its time zero at the insertion's start
-                step = max(1, round(0.01 / float(curve.t_s[1] - curve.t_s[0])))
-                for i in range(0, curve.t_s.size, step):
+                for i in range(curve.t_s.size):  # at the model's step, as trial_steps records it
                     rec.record_prediction(t_pred + int(float(curve.t_s[i]) * 1e9),
                                           depth_mm=float(curve.depth_mm[i]),
                                           axial_force_n=float(curve.axial_force_n[i]))
@@ -764,7 +763,8 @@ def _simulate_trial(path: Path, trial: Trial, plan: Plan, meta: RunMetadata, par
                 deepest = fusion.insertion_deepest_mm
                 samples = fusion.take_insertion()
                 result.insertion = samples
-                result.metrics = insertion_metrics(samples[:, 0], samples[:, 1], trial.depth_mm, deepest)
+                result.metrics = insertion_metrics(samples[:, 0], samples[:, 1], trial.depth_mm, deepest,
+                                                   curve.at_depths(samples[:, 0]))
             elif phase.target is not None:
                 t = _move(rig, rec, trial, phase, t + PHASE_TO_COMMAND_NS, first=first_move)
                 first_move = False
