@@ -109,3 +109,15 @@ def test_one_number_for_one_figure_and_no_false_punctures(series: list[Path]) ->
             assert s["measured_steady_slope_n_per_mm"] is not None and s["predicted_steady_slope_n_per_mm"] is not None
     # 12 peaks against 95 % ranges: about one outside by chance; seeded, one.  More would be a range too narrow.
     assert outside <= 2, (outside, trials)
+
+
+def test_a_two_layer_tissue_is_said_not_to_fit_one_layer(tmp_path: Path) -> None:
+    # 30 mm of gel10 over a layer with twice its cutting force and friction: the one-layer structure averages the two,
+    # with intervals that cover neither; the fit must say so instead of reporting a tight wrong value.
+    record_series(tmp_path / "s", "two_layer", [5.0, 20.0], [60.0], repeats=1, seed=7)
+    paths = expand_run_paths([tmp_path / "s"])
+    measured = [measured_run(load_any(p), None, name) for p, name in zip(paths, run_labels(paths), strict=True)]
+    fit = fit_runs([m.trace for m in measured], preset("gel10"), rig_runs={m.trace.name: m for m in measured}).fit
+    assert any("departs from the one-layer structure" in n for n in fit.notes), fit.notes
+    assert {"cutting_force_n", "friction_n_per_mm"} <= set(fit.poorly_determined), fit.poorly_determined
+    assert fit.estimates["cutting_force_n"].method.endswith("lack-of-fit")
