@@ -696,7 +696,7 @@ def _fit_profiled(traces: Sequence[NeedleTrace], segs: list[Segmentation], optio
     undetermined_low = lo_mm <= grid[0]
     notes = [f"the puncture is not seen in every run (its drop is near the sensor's noise band): its depth below the "
              f"contact is fitted, one for all runs, {best:.2f} mm (profile interval {lo_mm:.2f}–{hi_mm:.2f} mm); "
-             f"every interval covers that range",
+             "the other intervals are their union over that range",
              *(n for n in fit.notes if not n.startswith("one punctured run"))]
     if undetermined_low:
         notes.append("the loading before the puncture is too short to resolve (the profile reaches the contact): "
