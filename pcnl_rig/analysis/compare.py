@@ -360,9 +360,15 @@ def _with_stroke_figures(c: TrialComparison, ins: InsertSamples, predictor: Pred
                           window_mm=c.options.puncture_window_mm, predicted_n=pred)
     if not (math.isfinite(ev.peak_force_n) and math.isfinite(ev.predicted_peak_n)):
         return c
+    mid, low, high = ev.predicted_peak_n, ev.predicted_peak_low_n, ev.predicted_peak_high_n
+    recorded = [c.metadata.get(f"run_stop.model_peak{k}_n") for k in ("", "_low", "_high")]
+    if isinstance(predictor, RecordedPredictor) and all(isinstance(v, float) and math.isfinite(v) for v in recorded):
+        # The run summary's own figure for the same prediction: its stroke's samples are the stream's, the
+        # recording's insert phase may hold a sample or two more at full depth, and through the noise draws that
+        # moved the model's peak by a few hundredths (3.146 against 3.108 N at 150 mm/s) — two numbers for one.
+        mid, low, high = (float(v) for v in recorded)  # type: ignore[arg-type]
     measured = replace(c.measured_figures, peak_force_n=ev.peak_force_n)
-    predicted = replace(c.predicted_figures, peak_force_n=ev.predicted_peak_n, peak_low_n=ev.predicted_peak_low_n,
-                        peak_high_n=ev.predicted_peak_high_n)
+    predicted = replace(c.predicted_figures, peak_force_n=mid, peak_low_n=low, peak_high_n=high)
     return replace(c, measured_figures=measured, predicted_figures=predicted, stroke=ev)
 
 

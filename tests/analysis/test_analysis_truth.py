@@ -91,9 +91,8 @@ def test_one_number_for_one_figure_and_no_false_punctures(series: list[Path]) ->
             # The measured peak: one function on the insert phase's samples, everywhere.
             assert s["measured_peak_force_n"] == pytest.approx(float(row["peak_force_n"]), abs=1e-4), path.name
             assert float(row["peak_force_n"]) == pytest.approx(stop["peak_force_n"], abs=1e-4), path.name
-            # The model's, taken the same way: the same up to the noise draws' precision (the run summary's and the
-            # recording's insert-phase samples may differ by a sample at the ends).
-            assert s["predicted_peak_force_n"] == pytest.approx(float(row["model_peak_n"]), abs=0.03), path.name
+            # The model's, taken the same way: compare with the recorded prediction gives the run summary's figure.
+            assert s["predicted_peak_force_n"] == pytest.approx(float(row["model_peak_n"]), abs=1e-4), path.name
             assert s["predicted_peak_low_n"] <= s["predicted_peak_force_n"] <= s["predicted_peak_high_n"]
             # The measured peak lies in the 95 % range the model's gives it (the model made the data).
             outside += not (s["predicted_peak_low_n"] <= s["measured_peak_force_n"] <= s["predicted_peak_high_n"])
