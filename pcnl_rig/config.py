@@ -12,6 +12,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, PrivateAttr, model_validator
 
+from pcnl_rig.resources import resolve_shipped
 from pcnl_rig.validation import StrictModel as FrozenModel
 from pcnl_rig.validation import load_toml_model, validate
 
@@ -124,6 +125,20 @@ class LimitsConfig(FrozenModel):
     workspace: Workspace = Workspace()
 
 
+class GelVolumeConfig(FrozenModel):
+    """One gel volume on the table, when the rig knows where its gel is (``[[gel]]``)."""
+
+    name: str = Field(min_length=1, max_length=40, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+    #: The entry site on the volume's flat surface (base frame, m).
+    entry_m: tuple[Coord, Coord, Coord]
+    #: Half-width of the volume's footprint around the entry site (m).
+    radius_m: float = Field(default=0.03, gt=0, le=1)
+    #: Gel thickness below the surface (m).
+    depth_m: float = Field(default=0.20, gt=0, le=1)
+    #: The surface's outward normal (base frame, unit vector).
+    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+
 class RigConfig(FrozenModel):
     """A whole rig file."""
 
@@ -132,6 +147,9 @@ class RigConfig(FrozenModel):
     ft300: FT300Config = FT300Config()
     tool: ToolConfig = ToolConfig()
     limits: LimitsConfig = LimitsConfig()
+    #: Where the gel is, when the rig knows it: the simulated rig writes its scene here, so a dry run can name the
+    #: sites with no gel under them.  A hardware rig file leaves it out (only the run's no-contact check can tell).
+    gel: tuple[GelVolumeConfig, ...] | None = None
 
     @model_validator(mode="after")
     def _stream_limits(self) -> RigConfig:
@@ -145,11 +163,12 @@ class RigConfig(FrozenModel):
 
 
 def load_rig(path: str | Path) -> RigConfig:
-    """Load and validate a rig file.
+    """Load and validate a rig file (or a shipped one by name, e.g. ``rigs/example.toml``:
+    :func:`~pcnl_rig.resources.resolve_shipped`).
 
     :raises ConfigError: naming the file, the field, the value and the allowed range.
     """
-    return load_toml_model(RigConfig, path)
+    return load_toml_model(RigConfig, resolve_shipped(path, "rig"))
 
 
 def rig_from_dict(data: dict[str, object], source: str = "<rig>") -> RigConfig:
@@ -174,6 +193,10 @@ def rig_to_toml(rig: RigConfig) -> str:
             lines.append(f"[{section}.{key}]")
             for k, v in table.items():
                 lines.append(f"{k} = {_toml_value(v)}")
+        lines.append("")
+    for volume in rig.gel or ():
+        lines.append("[[gel]]")
+        lines += [f"{key} = {_toml_value(value)}" for key, value in volume.model_dump().items()]
         lines.append("")
     return "\n".join(lines)
 

@@ -16,13 +16,3 @@ COMMAND_MODULES = ("demo", "run", "sim", "inspect", "export", "compare", "fit", 
 
 Handler = Callable[[argparse.Namespace], int]
 
-
-def not_built(parser: argparse.ArgumentParser, what: str, issue: int) -> None:
-    """Mark a command as not built yet: it parses its arguments, then says so plainly and exits non-zero."""
-
-    def handler(args: argparse.Namespace) -> int:
-        from pcnl_rig.errors import NotBuiltError
-
-        raise NotBuiltError(f"'{what}' is not built yet in this version (tracked as issue {issue}).")
-
-    parser.set_defaults(func=handler)

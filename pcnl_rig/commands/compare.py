@@ -172,14 +172,13 @@ def _row(summary: dict[str, Any], status: str | None) -> dict[str, Any]:
 def _given_predictor(args: argparse.Namespace) -> Predictor | None:
     """The predictor of ``--params`` or ``--preset``, read before any run is loaded; None without either."""
     from pcnl_rig.analysis.predict import ModelPredictor
-    from pcnl_rig.model import load_params, preset
+    from pcnl_rig.model import model_params
 
-    if args.params is not None:
-        return ModelPredictor(load_params(args.params), align_contact=not args.no_align,
-                              label=f"model ({args.params.name})")
-    if args.preset is not None:
-        return ModelPredictor(preset(args.preset), align_contact=not args.no_align, label=f"model ({args.preset})")
-    return None
+    spec = args.params if args.params is not None else args.preset
+    if spec is None:
+        return None
+    label = args.params.name if args.params is not None else args.preset
+    return ModelPredictor(model_params(spec), align_contact=not args.no_align, label=f"model ({label})")
 
 
 def _recorded_or_default(args: argparse.Namespace, run: Run, notes: list[str]) -> Predictor:

@@ -27,14 +27,19 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 
 def handler(args: argparse.Namespace) -> int:
+    from pcnl_rig.commands.series_summary import print_series
     from pcnl_rig.experiment.demo import DEMO_PROTOCOL, run_demo
+    from pcnl_rig.experiment.progress import RichProgress
     from pcnl_rig.experiment.session import series_exit_code
     from pcnl_rig.logsetup import stderr_console
     from pcnl_rig.paths import writable_folder
 
     writable_folder(args.out)  # before the doubles start
-
-    result = run_demo(args.out, protocol_path=args.protocol or DEMO_PROTOCOL, model=args.model, seed=args.seed,
-                      console=stderr_console, live=live_options(args))
+    protocol = args.protocol or DEMO_PROTOCOL
+    stderr_console.print(f"[bold]pcnl-rig demo[/]: {protocol.name} on the simulated rig (UR controller double + "
+                         f"FT300 double, model '{args.model}', seed {args.seed})")
+    result = run_demo(args.out, protocol_path=protocol, model=args.model, seed=args.seed,
+                      progress=RichProgress(stderr_console), live=live_options(args))
+    print_series(result.series, stderr_console, report=result.report)
     stderr_console.print(f"demo finished in {result.elapsed_s:.0f} s: {result.series.status}")
     return int(series_exit_code(result.series))

@@ -74,7 +74,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from pcnl_rig.analysis.cli_support import prepare_output, print_excluded, print_table, segment_options
     from pcnl_rig.analysis.validate import fit_runs
     from pcnl_rig.errors import ConfigError
-    from pcnl_rig.model import load_params, preset, save_params
+    from pcnl_rig.model import model_params, save_params
 
     options = segment_options(args)
     if args.split and args.holdout:
@@ -83,7 +83,7 @@ def run_fit(args: argparse.Namespace) -> int:
     prepare_output(args.out, "--out", folder=False)
     if args.report is not None:
         prepare_output(args.report, "--report", folder=True)
-    base = load_params(args.base) if args.base is not None else preset(args.base_preset)
+    base = model_params(args.base if args.base is not None else args.base_preset)
     inputs = _load_inputs(args, options)
     if args.split:
         _split(inputs)

@@ -49,11 +49,9 @@ def _add_params_args(p: argparse.ArgumentParser, default_preset: str) -> None:
 
 
 def _load(args: argparse.Namespace) -> Any:
-    from pcnl_rig.model import load_params, preset
+    from pcnl_rig.model import model_params
 
-    if args.params is not None:
-        return load_params(args.params)
-    return preset(args.preset or args.default_preset)
+    return model_params(args.params if args.params is not None else args.preset or args.default_preset)
 
 
 def _fmt(value: float) -> str:

@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pcnl_rig.recording.live import add_live_arguments, live_options
+
+if TYPE_CHECKING:
+    from pcnl_rig.config import RigConfig
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -34,45 +39,47 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 
 def handler(args: argparse.Namespace) -> int:
-    from pcnl_rig.config import RigConfig, load_rig
+    from pcnl_rig.config import RigConfig
     from pcnl_rig.errors import ConfigError
-    from pcnl_rig.experiment.dryrun import gel_note, render_plan, require_plan_ok
-    from pcnl_rig.experiment.plan import build_plan
-    from pcnl_rig.experiment.predict import predict_peaks
-    from pcnl_rig.experiment.protocol import check_operator, load_and_check, placeholder_warnings
-    from pcnl_rig.experiment.session import series_exit_code
     from pcnl_rig.logsetup import stderr_console
-    from pcnl_rig.paths import writable_folder
 
     if args.rig is None and not args.dry_run:
         raise ConfigError("pcnl-rig run: --rig RIG.toml is required to run a protocol (see rigs/example.toml); "
                           "use --dry-run to only check the plan")
-    rig = load_rig(args.rig) if args.rig is not None else RigConfig()
-    protocol = load_and_check(args.protocol, rig)
-    for warning in placeholder_warnings(args.protocol):
-        stderr_console.print(f"warning: {warning}", markup=False, highlight=False)
-    peaks = predict_peaks(protocol, args.model)
-    plan = build_plan(protocol, rig, predicted_peaks=peaks)
+    rig = args.rig if args.rig is not None else RigConfig()
+
+    def notify(line: str) -> None:
+        stderr_console.print(line, markup=False, highlight=False)
+
     if args.dry_run:
-        from rich.console import Console
+        return _dry_run(args, rig, notify)
+    from pcnl_rig.commands.series_summary import print_series
+    from pcnl_rig.experiment.progress import RichProgress
+    from pcnl_rig.experiment.session import run_protocol, series_exit_code
 
-        render_plan(plan, Console())
-        note = gel_note(plan, rig)
-        if note is not None:
-            Console().print(note)
-        if args.rig is None:
-            stderr_console.print("note: no --rig given; checked against the default rig limits")
-        require_plan_ok(plan, str(args.protocol))
-        return 0
-    require_plan_ok(plan, str(args.protocol))
-    check_operator(protocol, args.operator, args.notes, str(args.protocol))
-    writable_folder(args.out)  # before anything connects
-    from pcnl_rig.experiment.session import run_series
-    from pcnl_rig.recording.recovery import recover_folder
-
-    recover_folder(args.out, lambda note: stderr_console.print(note, markup=False))  # earlier runs' crashed files
-
-    result = run_series(plan, rig, protocol_path=args.protocol, rig_path=args.rig, operator=args.operator or "",
-                        notes=args.notes, out_dir=args.out, view=args.view, model=args.model,
-                        live=live_options(args))
+    result = run_protocol(args.protocol, rig, out_dir=args.out, operator=args.operator or "", notes=args.notes,
+                          model=args.model, progress=RichProgress(stderr_console), view=args.view,
+                          live=live_options(args), notify=notify)
+    print_series(result, stderr_console)
     return int(series_exit_code(result))
+
+
+def _dry_run(args: argparse.Namespace, rig: Path | RigConfig, notify: Callable[[str], None]) -> int:
+    """Print the plan and its checks, against the rig file or the default rig limits; nothing connects."""
+    from rich.console import Console
+
+    from pcnl_rig.config import load_rig
+    from pcnl_rig.experiment.dryrun import gel_note, render_plan, require_plan_ok
+    from pcnl_rig.experiment.session import plan_protocol
+    from pcnl_rig.logsetup import stderr_console
+
+    config = load_rig(rig) if isinstance(rig, Path) else rig
+    plan = plan_protocol(args.protocol, config, model=args.model, notify=notify)
+    render_plan(plan, Console())
+    note = gel_note(plan, config)
+    if note is not None:
+        Console().print(note)
+    if args.rig is None:
+        stderr_console.print("note: no --rig given; checked against the default rig limits")
+    require_plan_ok(plan, str(args.protocol))
+    return 0

@@ -64,11 +64,9 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 
 def _load_params(spec: str) -> ModelParams:
-    from pcnl_rig import model
+    from pcnl_rig.model import model_params
 
-    if spec in model.PRESETS:
-        return model.preset(spec)
-    return model.load_params(spec)
+    return model_params(spec)
 
 
 def serve_forever(args: argparse.Namespace) -> int:

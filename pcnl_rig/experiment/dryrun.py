@@ -10,6 +10,7 @@ from rich.text import Text
 from pcnl_rig.config import RigConfig
 from pcnl_rig.errors import ConfigError
 from pcnl_rig.experiment.plan import Plan
+from pcnl_rig.sim_doubles.world import GelScene
 
 
 def _fmt_duration(seconds: float) -> str:
@@ -61,23 +62,21 @@ def checks_summary(plan: Plan) -> Text:
 
 
 def gel_note(plan: Plan, rig: RigConfig) -> Text | None:
-    """Which trials' sites have no gel under them, when the rig is the simulated one (``pcnl-rig sim serve``), whose
-    scene is known; None for any other rig (on hardware only the run's no-contact check can tell)."""
-    from pcnl_rig.sim_doubles.simrig import SIM_RIG_NAME
-    from pcnl_rig.sim_doubles.world import GelScene
-
-    if rig.name != SIM_RIG_NAME:
+    """Which trials' sites have no gel under them, when the rig file says where its gel is (``[[gel]]``: the simulated
+    rig of ``pcnl-rig sim serve`` writes its scene there); None when it does not (on hardware only the run's
+    no-contact check can tell)."""
+    if rig.gel is None:
         return None
-    scene = GelScene.default()
+    scene = GelScene.from_config(rig.gel)
     bare = [t for t in plan.trials if scene.volume_under(t.site.surface, t.depth_mm) is None]
     if not bare:
-        return Text(f"gel: every site has gel under it in the simulated rig's scene ({len(scene.volumes)} volumes)",
+        return Text(f"gel: every site has gel under it in the rig file's scene ({len(scene.volumes)} volumes)",
                     style="green")
     text = Text()
     for t in bare:
         x, y, z = t.site.surface
         text.append(f"NO GEL  trial {t.index} site {t.site.name} ({x:.3f}, {y:.3f}, {z:.3f}) m: no gel volume of the "
-                    "simulated rig's scene lies under it; the trial will end as no_contact\n", style="yellow")
+                    "rig file's scene lies under it; the trial will end as no_contact\n", style="yellow")
     text.rstrip()
     return text
 

@@ -13,8 +13,9 @@ from pcnl_rig.experiment.plan import Trial, trial_order
 from pcnl_rig.experiment.protocol import Protocol
 from pcnl_rig.model.insertion import simulate_insertion
 from pcnl_rig.model.params import ModelParams
-from pcnl_rig.model.presets import preset
-from pcnl_rig.model.tomlio import load_params
+from pcnl_rig.model.presets import model_params
+
+__all__ = ["PredictedCurve", "model_params", "predict_curve", "predict_peaks", "trial_predictor"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,16 +35,6 @@ class PredictedCurve:
         return force_at_depths(self.depth_mm, self.axial_force_n, depth_mm)
 
 
-def model_params(model: str) -> ModelParams:
-    """A preset name (``gel10``) or a parameter file (``.toml``).
-
-    :raises ConfigError: the preset or file is unknown or invalid.
-    """
-    if Path(model).suffix == ".toml":
-        return load_params(model)
-    return preset(model)
-
-
 def predict_curve(params: ModelParams, speed_mm_s: float, depth_mm: float, *, accel_mm_s2: float = 1000.0,
                   standoff_mm: float = 5.0) -> PredictedCurve:
     """Simulate one constant-velocity insertion, as the runner performs it."""
@@ -53,7 +44,7 @@ def predict_curve(params: ModelParams, speed_mm_s: float, depth_mm: float, *, ac
                           np.asarray(result.axial_force_n[0], dtype=float))
 
 
-def predict_peaks(protocol: Protocol, model: str) -> list[float]:
+def predict_peaks(protocol: Protocol, model: str | Path | ModelParams) -> list[float]:
     """The predicted peak axial force (N) of every trial in execution order.
 
     :raises ConfigError: the model preset or file is unknown or invalid.

@@ -26,6 +26,7 @@ from pydantic import Field
 from pcnl_rig.config import Coord, RigConfig, Workspace
 from pcnl_rig.errors import ConfigError
 from pcnl_rig.paths import NAME_PATTERN
+from pcnl_rig.resources import resolve_shipped
 from pcnl_rig.validation import StrictModel as FrozenModel
 from pcnl_rig.validation import join_problems, load_toml_model, placeholders, problem_line, read_toml, shown, validate
 
@@ -212,11 +213,12 @@ class Problems:
 
 
 def load_protocol(path: str | Path) -> Protocol:
-    """Load a protocol file and validate its schema (types, unknown keys, per-field ranges).
+    """Load a protocol file (or a shipped one by name: :func:`~pcnl_rig.resources.resolve_shipped`) and validate its
+    schema (types, unknown keys, per-field ranges).
 
     :raises ConfigError: naming the file, each bad field, its value and the allowed range.
     """
-    return load_toml_model(Protocol, path)
+    return load_toml_model(Protocol, resolve_shipped(path, "protocol"))
 
 
 def protocol_from_dict(data: dict[str, object], source: str = "<protocol>") -> Protocol:
@@ -227,13 +229,14 @@ def protocol_from_dict(data: dict[str, object], source: str = "<protocol>") -> P
 def placeholder_warnings(path: str | Path) -> list[str]:
     """One line per template value nobody filled in (``batch = "EDIT-ME"``), to show before anything moves."""
     return [f"{path}: field '{field}' = {value!r} is a placeholder: write the real value before a real run"
-            for field, value in placeholders(read_toml(path))]
+            for field, value in placeholders(read_toml(resolve_shipped(path, "protocol")))]
 
 
 def protocol_text(path: str | Path) -> bytes:
     """The protocol file's bytes, as recorded with every run (so a run can be repeated from its file)."""
-    read_toml(path)  # same errors as loading, for a file that vanished
-    return Path(path).read_bytes()
+    resolved = resolve_shipped(path, "protocol")
+    read_toml(resolved)  # same errors as loading, for a file that vanished
+    return resolved.read_bytes()
 
 
 def effective_workspace(protocol: Protocol, rig: RigConfig) -> Workspace:

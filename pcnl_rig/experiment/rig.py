@@ -3,7 +3,7 @@
 The runner needs very little of the devices: start a linear move, know when it is done, stop at once, and a stream of
 robot states and of wrench samples.  Those needs are the :class:`RobotPort` and :class:`SensorPort` protocols; the
 production adapters over the UR5 and FT300 drivers live in :mod:`pcnl_rig.experiment.devices`, and a minimal in-process
-mock for logic tests in :mod:`pcnl_rig.experiment.mock`.  The runner cannot tell which it drives.
+mock for logic tests in ``tests/support/mock_rig.py``.  The runner cannot tell which it drives.
 """
 
 from __future__ import annotations
@@ -17,8 +17,6 @@ from pcnl_rig.records import Pose, RobotState, WrenchSample
 
 StateCallback = Callable[[RobotState], None]
 WrenchCallback = Callable[[WrenchSample], None]
-#: (monitor name, message), e.g. ("stale_force", "FT300 stream stalled").
-FaultCallback = Callable[[str, str], None]
 
 
 class RobotPort(Protocol):
@@ -55,10 +53,3 @@ class Rig:
     robot: RobotPort
     sensor: SensorPort
     identity: dict[str, object] = field(default_factory=dict)
-    #: Called with (monitor, message) by adapters whose driver reports faults (stall, link lost).
-    fault_listeners: list[FaultCallback] = field(default_factory=list)
-
-    def report_fault(self, monitor: str, message: str) -> None:
-        """Tell every listener (the safety monitor) that a device failed."""
-        for listener in list(self.fault_listeners):
-            listener(monitor, message)

@@ -136,9 +136,6 @@ class Runner:
     def _on_wrench(self, sample: WrenchSample) -> None:
         self.fusion.on_wrench(sample)
 
-    def _on_fault(self, monitor: str, message: str) -> None:
-        self.monitor.on_device_fault(monitor, message)
-
     def _on_record_failure(self, path: Path, err: BaseException) -> None:
         """A write failed (disk full …): a trial that cannot be recorded must not go on moving."""
         cause = err.__cause__ or err  # the recorder wraps the OSError in a RecordingError naming the file
@@ -229,7 +226,6 @@ class Runner:
         robot, sensor = self.rig.robot, self.rig.sensor
         robot.subscribe(self._on_state)
         sensor.subscribe(self._on_wrench)
-        self.rig.fault_listeners.append(self._on_fault)
         deadline = monotonic_ns() + int(PREFLIGHT_TIMEOUT_S * 1e9)
         while self.fusion.state is None or self.fusion.force_count == 0:
             self._check_interrupt()

@@ -3,7 +3,8 @@
 Public API (others code against these names):
 
 * parameters — :class:`ModelParams` (sections ``needle``, ``tissue.layers``, ``deflection``, ``grid``, ``target``,
-  ``controller``), :func:`preset` / :data:`PRESETS`, :func:`load_params` / :func:`save_params`;
+  ``controller``), :func:`preset` / :data:`PRESETS`, :func:`model_params` (a preset name or a TOML file),
+  :func:`load_params` / :func:`save_params`;
 * batches — :class:`ParamBatch`, :func:`batch_from_overrides`, :func:`stack_params`;
 * runs — :func:`simulate_insertion` → :class:`InsertionResult`;
 * scenarios — :func:`first_contact`, :func:`deflection`, :func:`reach_target` (batch in, dict of (B,) arrays out);
@@ -22,7 +23,7 @@ from pcnl_rig.model.params import (
     TargetParams,
     TissueParams,
 )
-from pcnl_rig.model.presets import PRESETS, preset
+from pcnl_rig.model.presets import PRESETS, model_params, preset
 from pcnl_rig.model.scenarios import deflection, first_contact, reach_target
 from pcnl_rig.model.stepper import InsertionStepper, StepOutput
 from pcnl_rig.model.tomlio import load_params, params_to_toml, save_params
@@ -48,6 +49,7 @@ __all__ = [
     "first_contact",
     "insertion_profile",
     "load_params",
+    "model_params",
     "params_to_toml",
     "preset",
     "reach_target",

@@ -5,6 +5,9 @@ Sources and departures are given next to each value and collected in docs/model.
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 from pcnl_rig.errors import ConfigError
 from pcnl_rig.model.params import (
     ControllerParams,
@@ -16,6 +19,7 @@ from pcnl_rig.model.params import (
     TargetParams,
     TissueParams,
 )
+from pcnl_rig.model.tomlio import load_params
 
 #: Names accepted by :func:`preset`.
 PRESETS: tuple[str, ...] = ("thesis", "gel10", "kidney")
@@ -100,6 +104,26 @@ def preset(name: str) -> ModelParams:
         return builders[name]()
     except KeyError:
         raise ConfigError(f"unknown model preset {name!r}; known presets: {', '.join(PRESETS)}") from None
+
+
+def model_params(spec: str | Path | ModelParams) -> ModelParams:
+    """A parameter set given by itself, by a preset name (``gel10``) or by a parameter file (``fitted.toml``): the
+    one reading of every ``--model``, ``--preset``/``--params`` and ``--base``/``--base-preset`` pair.
+
+    A :class:`~pathlib.Path`, a name ending in ``.toml``, a name with a folder in it, or an existing file is a file;
+    any other name is a preset.
+
+    :raises ConfigError: the preset is unknown (listing the known ones), or the file is missing or invalid.
+    """
+    if isinstance(spec, ModelParams):
+        return spec
+    if isinstance(spec, Path) or (spec not in PRESETS and _names_a_file(spec)):
+        return load_params(spec)
+    return preset(spec)
+
+
+def _names_a_file(spec: str) -> bool:
+    return spec.endswith(".toml") or "/" in spec or os.sep in spec or Path(spec).is_file()
 
 
 def friction_scaled(params: ModelParams, factor: float) -> ModelParams:

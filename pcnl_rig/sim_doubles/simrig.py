@@ -31,8 +31,8 @@ if TYPE_CHECKING:
 SIM_STALE_S = 2.0
 SIM_WATCHDOG_MIN_HZ = 1.0
 
-#: The rig-file name of a simulated rig around the default scene (``pcnl-rig sim serve``): a dry run against such a
-#: rig file knows the gel under every site and says which sites have none.  Another scene gets another name.
+#: The rig-file name of a simulated rig around the default scene (``pcnl-rig sim serve``); another scene gets another
+#: name.  Names are for people: what a dry run knows of the gel comes from the rig file's ``[[gel]]`` volumes.
 SIM_RIG_NAME = "simulated-rig"
 CUSTOM_SCENE_RIG_NAME = "simulated-rig-custom-scene"
 
@@ -187,6 +187,7 @@ class SimRig:
                 "robot": robot,
                 "ft300": ft300,
                 "tool": self.tool.model_dump(),
+                "gel": [v.model_dump() for v in self.scene.as_config()],
                 "limits": self.limits.model_copy(
                     update={
                         "force_stale_s": max(self.limits.force_stale_s, SIM_STALE_S),

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pcnl_rig.config import ToolConfig
+from pcnl_rig.config import GelVolumeConfig, ToolConfig
 from pcnl_rig.records import Pose, Wrench, rotvec_to_matrix
 from pcnl_rig.timebase import monotonic_ns
 
@@ -109,6 +109,16 @@ class GelScene:
             )
         )
 
+    @classmethod
+    def from_config(cls, volumes: Sequence[GelVolumeConfig]) -> GelScene:
+        """The scene a rig file's ``[[gel]]`` volumes describe."""
+        return cls(tuple(GelVolume(v.name, v.entry_m, v.radius_m, v.depth_m, v.normal) for v in volumes))
+
+    def as_config(self) -> tuple[GelVolumeConfig, ...]:
+        """This scene as a rig file's ``[[gel]]`` volumes."""
+        return tuple(GelVolumeConfig(name=v.name, entry_m=v.entry_m, radius_m=v.radius_m, depth_m=v.depth_m,
+                                     normal=v.normal) for v in self.volumes)
+
     def with_gel_under(self, sites: Sequence[Sequence[float]], radius_m: float = BLOCK_ENTRY_RADIUS_M) -> GelScene:
         """This scene plus a fresh volume under each site ``(x, y, z_surface)`` that has no gel under it yet (for a
         layout of one's own: ``pcnl-rig sim serve --gel-under PROTOCOL``)."""
@@ -162,7 +172,7 @@ class World:
         from pcnl_rig import model
 
         self.scene = scene if scene is not None else GelScene.default()
-        self.params: ModelParams = model.preset(params) if isinstance(params, str) else params
+        self.params: ModelParams = model.model_params(params)
         self.tool = tool if tool is not None else ToolConfig()
         self.dt_s = dt_s
         self._lock = threading.Lock()

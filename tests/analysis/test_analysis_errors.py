@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from support.synthetic_trace import synthetic_trace
 
 from pcnl_rig.analysis.compare import compare_trace
 from pcnl_rig.analysis.okamura import OkamuraParams
-from pcnl_rig.analysis.synthetic import synthetic_trace
 from pcnl_rig.analysis.trace import NeedleTrace
 
 P = OkamuraParams(a1_n_per_mm=0.2, a2_n_per_mm2=0.0, puncture_force_n=1.5, cutting_force_n=0.4,

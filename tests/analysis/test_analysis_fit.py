@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from analysis_helpers import model_trace
+from support.synthetic_trace import synthetic_trace
 
 from pcnl_rig.analysis.compare import compare_trace
 from pcnl_rig.analysis.csv_import import import_csv
@@ -15,7 +16,6 @@ from pcnl_rig.analysis.okamura import OkamuraParams
 from pcnl_rig.analysis.params_map import from_model_params, to_model_params
 from pcnl_rig.analysis.phases import SegmentOptions
 from pcnl_rig.analysis.predict import OkamuraPredictor
-from pcnl_rig.analysis.synthetic import synthetic_trace
 from pcnl_rig.analysis.trace import trace_from_run
 from pcnl_rig.model import preset
 

@@ -4,9 +4,10 @@ may bend either way."""
 
 from __future__ import annotations
 
+from support.synthetic_trace import synthetic_trace
+
 from pcnl_rig.analysis.fitting import fit_okamura
 from pcnl_rig.analysis.okamura import OkamuraParams
-from pcnl_rig.analysis.synthetic import synthetic_trace
 
 #: Okamura-type liver values with the velocity terms set to zero, and a gel-like straight loading curve (a2 = 0).
 UNDAMPED = OkamuraParams(a1_n_per_mm=0.048, a2_n_per_mm2=0.0, puncture_force_n=2.5, cutting_force_n=0.94,

@@ -9,10 +9,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from support.synthetic_trace import synthetic_trace
 
 from pcnl_rig.analysis.fitting import fit_okamura
 from pcnl_rig.analysis.okamura import OkamuraParams
-from pcnl_rig.analysis.synthetic import synthetic_trace
 
 #: The same made-up tissue as test_analysis_fit.py.
 TRUTH = OkamuraParams(a1_n_per_mm=0.048, a2_n_per_mm2=0.0061, puncture_force_n=2.5, cutting_force_n=0.94,

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from support.synthetic_trace import synthetic_trace
 
 from pcnl_rig.analysis.okamura import OkamuraParams
 from pcnl_rig.analysis.phases import Phase, SegmentOptions, segment
-from pcnl_rig.analysis.synthetic import synthetic_trace
 from pcnl_rig.analysis.trace import NeedleTrace
 from pcnl_rig.errors import RigError
 

@@ -15,7 +15,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
-from rich.console import Console
 
 from pcnl_rig.analysis.compare import compare_run
 from pcnl_rig.analysis.phases import Phase
@@ -35,7 +34,7 @@ def series(tmp_path_factory: pytest.TempPathFactory) -> Any:
     assert "depths_mm = [40.0]" in text
     protocol = d / "one-trial.toml"
     protocol.write_text(text, encoding="utf-8")
-    result = run_demo(d / "runs", protocol_path=protocol, console=Console(record=True, width=120), progress=False)
+    result = run_demo(d / "runs", protocol_path=protocol)
     assert result.series.status == "success", result.series.reason
     return result.series
 

@@ -157,13 +157,12 @@ def test_readme_day_two_series_then_compare_everything(tmp_path: Path) -> None:
         assert count == len(trial["punctures"]) == trial["measured_n_punctures"], (slug, count, trial["punctures"])
         assert row["puncture_depths_mm"] == trial["measured_puncture_depths"], (slug, row, trial["punctures"])
         # One number for one quantity: the peak, measured and the model's through the same processing, is the same
-        # in the run summary, index.csv and compare (the model's to the noise draws' precision, a few mN: the run
-        # summary and compare take the insert phase's samples from the stream and the recording).
+        # in the run summary, index.csv and compare.
         cells = summaries[name][row["trial"]]
         assert trial["measured_peak_force_n"] == pytest.approx(float(row["peak_force_n"]), abs=1e-4), (slug, row)
         assert cells[5] == f"{float(row['peak_force_n']):.2f}", (slug, cells)
         if trial["predictor"] == "recorded prediction":
-            assert trial["predicted_peak_force_n"] == pytest.approx(float(row["model_peak_n"]), abs=0.03), (slug, row)
+            assert trial["predicted_peak_force_n"] == pytest.approx(float(row["model_peak_n"]), abs=1e-4), (slug, row)
         assert cells[6] == f"{float(row['model_peak_n']):.2f}", (slug, cells)
         # The summary's "punct." column is the first puncture's depth ("—" for none, "n/d" where the model's drop is
         # below what the sensor resolves), as index.csv's puncture_depth_mm (columns: #, site, mm/s, depth, status,

@@ -8,6 +8,7 @@ import pytest
 from experiment_helpers import fast_protocol_dict, write_protocol
 from rich.console import Console
 
+from pcnl_rig.commands.series_summary import print_series
 from pcnl_rig.experiment.demo import DEMO_PROTOCOL, run_demo
 from pcnl_rig.experiment.index import read_index
 from pcnl_rig.recording.loader import load_run
@@ -18,8 +19,7 @@ def test_demo_runs_series_and_writes_report(tmp_path: Path) -> None:
     data = fast_protocol_dict()
     data["series"]["depths_mm"] = [10.0, 20.0]
     protocol = write_protocol(tmp_path, data)
-    console = Console(record=True, width=120)
-    result = run_demo(tmp_path / "runs", protocol_path=protocol, console=console, progress=False)
+    result = run_demo(tmp_path / "runs", protocol_path=protocol)
     assert result.series.status == "success", result.series.reason
     rows = read_index(result.series.index_path)
     assert [r["status"] for r in rows] == ["success", "success"]
@@ -39,6 +39,8 @@ def test_demo_runs_series_and_writes_report(tmp_path: Path) -> None:
         pred = run["/model/prediction"]
         assert len(pred) > 10 and pred["depth_mm"].max() == pytest.approx(t.trial.depth_mm, abs=0.5)
         assert t.trial.predicted_peak_n is not None and t.trial.predicted_peak_n > 0
+    console = Console(record=True, width=120)
+    print_series(result.series, console, report=result.report)
     text = console.export_text()
     assert "series SUCCESS" in text and "report" in text
 

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 from experiment_helpers import DEPTH_PROTOCOL, TEST_LIMITS
+from support.mock_rig import MockRobot, gel_profile, mock_rig, needle_down
 
 from pcnl_rig.config import RigConfig
 from pcnl_rig.errors import RigTimeoutError
-from pcnl_rig.experiment.mock import MockRobot, gel_profile, mock_rig, needle_down
 from pcnl_rig.experiment.plan import build_plan, move_duration_s, plan_from_pose, site_pose
 from pcnl_rig.experiment.protocol import Protocol, load_protocol
 from pcnl_rig.experiment.rig import Rig

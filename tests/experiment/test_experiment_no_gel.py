@@ -95,7 +95,8 @@ def test_gel_put_under_an_own_site_is_met_and_run_exits_0(tmp_path: Path, capsys
         rig = tmp_path / "sim.toml"
         rig.write_text(rig_to_toml(sim.rig), encoding="utf-8")
         assert main(["run", str(protocol), "--rig", str(rig), "--dry-run"]) == 0
-        assert "NO GEL" not in capsys.readouterr().out  # not the default scene: the dry run cannot know, says nothing
+        dry = " ".join(capsys.readouterr().out.split())
+        assert "NO GEL" not in dry and "every site has gel under it" in dry  # the rig file carries its scene
         code = main(["run", str(protocol), "--rig", str(rig), "--operator", "T", "--out", str(out)])
     assert code == 0, capsys.readouterr().err
     (series_dir,) = out.glob("*_no-gel-check")

@@ -13,11 +13,11 @@ from typing import Any
 
 import pytest
 from experiment_helpers import TEST_LIMITS
+from support.mock_rig import MockRobot, MockSensor, gel_profile, mock_rig, needle_down
 
 from pcnl_rig.config import RigConfig
 from pcnl_rig.experiment.index import read_index
 from pcnl_rig.experiment.interrupt import InterruptGuard
-from pcnl_rig.experiment.mock import MockRobot, MockSensor, gel_profile, mock_rig, needle_down
 from pcnl_rig.experiment.plan import build_plan
 from pcnl_rig.experiment.protocol import Protocol
 from pcnl_rig.experiment.rig import Rig

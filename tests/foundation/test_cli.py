@@ -39,20 +39,6 @@ def test_version_flag_prints_the_package_version(capsys: pytest.CaptureFixture[s
     assert capsys.readouterr().out.strip() == f"pcnl-rig {__version__}"
 
 
-def test_a_command_that_is_not_built_says_so_and_exits_non_zero(capsys: pytest.CaptureFixture[str]) -> None:
-    from argparse import ArgumentParser
-
-    from pcnl_rig.commands import not_built
-
-    parser = ArgumentParser(prog="x")
-    not_built(parser, "pcnl-rig frobnicate", 99)
-    args = parser.parse_args([])
-    from pcnl_rig.errors import NotBuiltError
-
-    with pytest.raises(NotBuiltError, match=r"not built yet.*issue 99"):
-        args.func(args)
-
-
 def test_rig_errors_print_a_message_not_a_traceback(tmp_path: object, capsys: pytest.CaptureFixture[str]) -> None:
     parser = build_parser()
 

@@ -134,3 +134,21 @@ def test_rig_values_are_typed_strictly(tmp_path: Path, text: str, words: list[st
         load_rig(p)
     for word in words:
         assert word in str(exc.value)
+
+
+def test_a_rig_file_may_say_where_its_gel_is_and_the_dry_run_uses_it(tmp_path: Path) -> None:
+    from pcnl_rig.config import rig_from_dict
+    from pcnl_rig.experiment.dryrun import gel_note
+    from pcnl_rig.experiment.plan import build_plan
+    from pcnl_rig.experiment.protocol import load_protocol
+    from pcnl_rig.sim_doubles.world import GelScene
+
+    protocol = load_protocol(REPO / "protocols" / "thesis-depth-series.toml")
+    hardware = load_rig(EXAMPLE)
+    assert hardware.gel is None and gel_note(build_plan(protocol, hardware), hardware) is None  # nothing known
+    scene = GelScene.from_sites([protocol.sites[0].surface])  # gel under the first site only
+    rig = rig_from_dict({**hardware.model_dump(), "gel": [v.model_dump() for v in scene.as_config()]})
+    assert load_rig(write(tmp_path, rig_to_toml(rig))) == rig  # [[gel]] round-trips
+    assert GelScene.from_config(rig.gel or ()) == scene
+    note = " ".join(str(gel_note(build_plan(protocol, rig), rig)).split())
+    assert f"site {protocol.sites[0].name} " not in note and f"site {protocol.sites[1].name} " in note

@@ -165,9 +165,7 @@ def _short_protocol(tmp_path: Path) -> Path:
 
 @pytest.mark.timeout(240)
 def test_the_demo_serves_a_simulated_run_live_to_a_websocket_client(tmp_path: Path) -> None:
-    import io
 
-    from rich.console import Console
 
     from pcnl_rig.experiment.demo import run_demo
     from pcnl_rig.recording.live import LiveOptions
@@ -177,8 +175,8 @@ def test_the_demo_serves_a_simulated_run_live_to_a_websocket_client(tmp_path: Pa
 
     def demo() -> None:
         try:
-            outcome["result"] = run_demo(tmp_path / "runs", protocol_path=_short_protocol(tmp_path), progress=False,
-                                         console=Console(file=io.StringIO()), live=LiveOptions("foxglove", port=port))
+            outcome["result"] = run_demo(tmp_path / "runs", protocol_path=_short_protocol(tmp_path),
+                                         live=LiveOptions("foxglove", port=port))
         except BaseException as err:  # reported by the test thread
             outcome["error"] = err
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib
 import re
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -69,9 +70,7 @@ def resolve_base(source: ModelSource, scenario: ScenarioSpec) -> Any:
         return None
     from pcnl_rig import model
 
-    if source.params_file:
-        return model.load_params(source.params_file)
-    return model.preset(source.preset)
+    return model.model_params(Path(source.params_file) if source.params_file else source.preset)
 
 
 def _load_callable(ref: str) -> BatchFunction:

@@ -13,6 +13,7 @@ from typing import Annotated, Literal
 from pydantic import Field, field_validator, model_validator
 
 from pcnl_rig.errors import ConfigError
+from pcnl_rig.resources import resolve_shipped
 from pcnl_rig.validation import FrozenModel, load_toml_model, validate
 
 #: Correlation measures the thesis used, in the order its tornado plots show them.
@@ -274,10 +275,12 @@ def param_label(p: UniformParam | NormalParam | FixedParam | GridParam) -> str:
 
 
 def load_spec(path: str | Path) -> StudySpec:
-    """Read and validate a sweep TOML file.
+    """Read and validate a sweep TOML file (or a shipped one by name, e.g. ``sweeps/tissue.toml``:
+    :func:`~pcnl_rig.resources.resolve_shipped`).
 
     :raises ConfigError: naming the file, each bad field, its value and the allowed range.
     """
+    path = resolve_shipped(path, "sweep")
     spec = load_toml_model(StudySpec, path)
     if spec.model.params_file and not Path(spec.model.params_file).is_absolute():
         # A parameter file is found next to the spec, so a study directory can be moved as a whole.

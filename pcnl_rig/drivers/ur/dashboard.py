@@ -137,9 +137,6 @@ class DashboardClient(TcpClient):
     def close_safety_popup(self) -> None:
         self._expect("close safety popup", "closing safety popup")
 
-    def close_popup(self) -> None:
-        self._expect("close popup", "closing popup")
-
     def robot_mode(self) -> RobotMode:
         reply = self._expect("robotmode", "Robotmode:")
         return _enum(RobotMode, reply.split(":", 1)[1], reply)

@@ -191,10 +191,6 @@ class Recipe:
                               f"({self._struct.size} bytes)")
         return self._group(self._struct.unpack_from(data, offset))
 
-    def unpack_dict(self, data: bytes | memoryview) -> dict[str, Value]:
-        """Decode the packed fields into a name → value mapping."""
-        return dict(zip(self.names, self.unpack(data), strict=True))
-
     def pack(self, values: Sequence[Value]) -> bytes:
         """Encode one value per name (vectors as sequences) into packed fields."""
         try:
