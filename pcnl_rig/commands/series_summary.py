@@ -54,7 +54,17 @@ def summary_table(result: SeriesResult) -> Table:
 
 def print_series(result: SeriesResult, console: Console, *, report: Path | None = None) -> None:
     """The summary table, then where the recordings (and the report, if one was written) are."""
-    console.print(summary_table(result))
+    # Piped or captured, a console is 80 columns wide and rich would cut the table's cells to fit; the table is
+    # printed at its natural width instead (a terminal keeps its own width).
+    if console.is_terminal:
+        console.print(summary_table(result))
+    else:
+        width = console.width
+        console.width = max(width, 140)
+        try:
+            console.print(summary_table(result))
+        finally:
+            console.width = width
     if report is None:
         console.print(f"recordings: {result.out_dir}  (index: {result.index_path.name}; inspect a trial with "
                       f"'pcnl-rig inspect FILE')")
