@@ -305,7 +305,10 @@ def table_parameters(set_name: str, series: list[SeriesResult]) -> None:
             with_ci += 1
             halves.append(0.5 * (e.ci_high - e.ci_low))
             covered += int(e.ci_low <= true <= e.ci_high)
-        shown = fmt(plain) + ("".join(f" ({fmt(v)}*)" for v in sorted(effective) if abs(v - plain) > 1e-12))
+        others = sorted(v for v in effective if abs(v - plain) > 1e-12)
+        # One truth per series where it is measured from the series (the model's force at its punctures): the range.
+        shown = fmt(plain) + (f" ({fmt(others[0])}*)" if len(others) == 1 else
+                              f" ({fmt(others[0])}–{fmt(others[-1])}*)" if others else "")
         rows.append([label, shown, fmt(float(np.mean(vals))) if vals else "–",
                      fmt(float(np.mean(errs))) if errs else "–",
                      fmt(float(np.median(halves))) if halves else "–",
