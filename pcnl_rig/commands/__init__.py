@@ -11,7 +11,7 @@ import argparse
 from collections.abc import Callable
 
 #: Order of the commands in ``pcnl-rig --help``.
-COMMAND_MODULES = ("demo", "run", "sim", "inspect", "export", "compare", "fit", "sweep", "model", "view",
+COMMAND_MODULES = ("demo", "check", "run", "sim", "inspect", "export", "compare", "fit", "sweep", "model", "view",
                    "recover")
 
 Handler = Callable[[argparse.Namespace], int]

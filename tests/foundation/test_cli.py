@@ -11,7 +11,7 @@ from pcnl_rig import __version__
 from pcnl_rig.cli import build_parser, main
 from pcnl_rig.commands import COMMAND_MODULES
 
-PRODUCT_COMMANDS = ["demo", "run", "sim", "inspect", "export", "compare", "fit", "sweep", "model", "view",
+PRODUCT_COMMANDS = ["demo", "check", "run", "sim", "inspect", "export", "compare", "fit", "sweep", "model", "view",
                     "recover"]
 
 
