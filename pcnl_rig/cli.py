@@ -13,7 +13,8 @@ from types import FrameType
 
 from pcnl_rig import __version__
 from pcnl_rig.commands import COMMAND_MODULES
-from pcnl_rig.errors import EXIT_CODE_HELP, ExitCode, exit_code_for, exit_code_for_signal
+from pcnl_rig.errors import EXIT_CODE_HELP, ExitCode, RigError, exit_code_for, exit_code_for_signal
+from pcnl_rig.logsetup import print_error, setup_logging
 
 EXIT_OK = ExitCode.OK
 EXIT_ERROR = ExitCode.USAGE
@@ -54,9 +55,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pcnl-rig``; returns the process exit code (:class:`~pcnl_rig.errors.ExitCode`)."""
-    from pcnl_rig.errors import RigError
-    from pcnl_rig.logsetup import print_error, setup_logging
-
     parser = build_parser()
     args = parser.parse_args(argv)  # a usage error exits 2 (argparse's own, = ExitCode.USAGE)
     setup_logging(-1 if args.quiet else args.verbose)

@@ -64,6 +64,10 @@ class NotBuiltError(RigError):
     """A command or feature that the product will have but this version does not."""
 
 
+class RecordingError(RigError):
+    """The recording could not be opened, written or closed (the recorder raises it; the trial is not usable)."""
+
+
 class ExitCode(IntEnum):
     """The process exit codes of every ``pcnl-rig`` subcommand (listed in ``--help`` and the README)."""
 
@@ -96,8 +100,6 @@ def exit_code_for(err: BaseException) -> ExitCode:
         return ExitCode.TRIAL_FAILED
     if isinstance(err, (RigConnectionError, ProtocolError, DeviceFault, RigTimeoutError)):
         return ExitCode.DEVICE
-    from pcnl_rig.recording.recorder import RecordingError  # the recorder owns its error; imported late (cycle)
-
     if isinstance(err, RecordingError):
         return ExitCode.TRIAL_FAILED  # data could not be kept: the trial is not usable
     return ExitCode.USAGE if isinstance(err, RigError) else ExitCode.TRIAL_FAILED

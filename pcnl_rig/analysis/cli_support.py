@@ -17,6 +17,7 @@ from typing import Any
 from pcnl_rig.analysis.cli_options import CSV_HELP, add_run_options  # noqa: F401  (re-exported)
 from pcnl_rig.analysis.csv_import import CsvMapping, load_any
 from pcnl_rig.analysis.phases import SegmentOptions
+from pcnl_rig.analysis.reference import table_columns, table_rows
 from pcnl_rig.analysis.trace import NeedleTrace, RunLike, file_stem, trace_from_run
 from pcnl_rig.errors import ConfigError
 from pcnl_rig.recording.loader import Run
@@ -250,8 +251,6 @@ def _cell(v: Any) -> str:
 
 def print_versus_line(result: dict[str, Any], title: str) -> None:
     """The model's errors beside the straight line's, per file and as medians, with the ratios model / line."""
-    from pcnl_rig.analysis.reference import table_columns, table_rows
-
     print_table(title, table_rows(result), table_columns())
     med = result["medians"]
     parts = [f"{k.removesuffix('_n').replace('_', ' ')} {v['ratio']:.2f}×" for k, v in med.items()

@@ -29,7 +29,7 @@ import pandas as pd
 
 from pcnl_rig.analysis.trace import NEEDLE_TOPIC, velocity_from_depth
 from pcnl_rig.errors import ConfigError, RigError
-from pcnl_rig.recording import Run
+from pcnl_rig.recording import Run, load_run
 
 #: Unit → factor to the run's units (s, mm, N).
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9, "min": 60.0}
@@ -317,6 +317,4 @@ def load_any(path: str | Path, mapping: CsvMapping | None = None) -> Run:
     suffixes = [s.lower() for s in p.suffixes]
     if ".csv" in suffixes or ".txt" in suffixes:
         return import_csv(p, mapping)
-    from pcnl_rig.recording import load_run
-
     return load_run(p)

@@ -18,6 +18,7 @@ from pcnl_rig.analysis.okamura import OkamuraParams, predict_force
 from pcnl_rig.analysis.phases import Phase, Segmentation
 from pcnl_rig.analysis.trace import NeedleTrace, velocity_from_depth
 from pcnl_rig.errors import RigError
+from pcnl_rig.model.insertion import MotionProfile, run_profile
 from pcnl_rig.model.params import ModelParams
 
 #: The model is stepped on a uniform grid of at most this many steps (1 kHz data is thinned for speed).
@@ -104,8 +105,6 @@ class ModelPredictor:
     label: str = "model"
 
     def __call__(self, trace: NeedleTrace, seg: Segmentation) -> np.ndarray:
-        from pcnl_rig.model.insertion import MotionProfile, run_profile
-
         offset = seg.contact_depth_mm if self.align_contact else 0.0
         t0, t1 = float(trace.t_s[0]), float(trace.t_s[-1])
         # The model's own step (≤ 1 ms: its contact and Karnopp friction are stiff), coarsened only for long records.

@@ -16,6 +16,7 @@ from typing import Any
 from pcnl_rig.analysis.compare import TrialComparison, series_summary
 from pcnl_rig.analysis.fitting import OkamuraFit
 from pcnl_rig.analysis.plots import save_png, series_figure, trial_figure
+from pcnl_rig.analysis.reference import table_columns, table_rows
 from pcnl_rig.errors import RigError
 
 _CSS = """
@@ -135,8 +136,6 @@ def write_report(comparisons: Sequence[TrialComparison], out_dir: str | Path, *,
         parts.append(_summary_stats(holdout))
     if versus_line:
         parts.append("<h2>Against a straight line F = a + b·depth fitted on the same runs</h2>")
-        from pcnl_rig.analysis.reference import table_columns, table_rows
-
         parts.append(_table(table_rows(versus_line), table_columns(), "versus-line"))
         parts.append('<p class="note">ratio = model / line; below 1 the model predicts better.</p>')
     if coverage:

@@ -19,6 +19,8 @@ from pcnl_rig.experiment.session import ModelSpec, Notify, run_protocol
 from pcnl_rig.model.presets import model_params
 from pcnl_rig.recording.live import LiveOptions
 from pcnl_rig.resources import resolve_shipped
+from pcnl_rig.sim_doubles.simrig import SimRig
+from pcnl_rig.sim_doubles.world import GelScene
 
 #: The demo's series: the shipped protocol, from the package's data (a wheel installed anywhere has it).
 DEMO_PROTOCOL = resolve_shipped("thesis-depth-series", "protocol")
@@ -44,9 +46,6 @@ def run_demo(out_dir: Path, *, protocol_path: Path = DEMO_PROTOCOL, model: Model
 
     :raises RigError: the protocol is invalid, or the simulated rig failed (recorded in the series file).
     """
-    from pcnl_rig.sim_doubles.simrig import SimRig
-    from pcnl_rig.sim_doubles.world import GelScene
-
     t0 = time.monotonic()
     protocol = load_protocol(protocol_path)  # refuse a bad file before starting anything (rig checks follow)
     params = model_params(model)

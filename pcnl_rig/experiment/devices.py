@@ -13,16 +13,13 @@ from __future__ import annotations
 import contextlib
 import logging
 from collections.abc import Iterator
-from typing import TYPE_CHECKING
 
 from pcnl_rig.config import RigConfig
+from pcnl_rig.drivers.ft300.facade import FT300, StallEvent
+from pcnl_rig.drivers.ur.ur5 import UR5
 from pcnl_rig.experiment.rig import Rig, StateCallback, WrenchCallback
 from pcnl_rig.records import Pose, RobotState
 from pcnl_rig.timebase import monotonic_ns
-
-if TYPE_CHECKING:
-    from pcnl_rig.drivers.ft300.facade import FT300, StallEvent
-    from pcnl_rig.drivers.ur.ur5 import UR5
 
 log = logging.getLogger(__name__)
 
@@ -68,9 +65,6 @@ def connect_rig(config: RigConfig) -> Iterator[Rig]:
 
     :raises RigConnectionError: a device is not there (the message names the address and what to check).
     """
-    from pcnl_rig.drivers.ft300.facade import FT300
-    from pcnl_rig.drivers.ur.ur5 import UR5
-
     with contextlib.ExitStack() as stack:
         ft300 = stack.enter_context(FT300.from_config(config.ft300))
         ur5 = UR5.from_config(config.robot, config.tool)

@@ -147,7 +147,7 @@ def series_exit_code(result: SeriesResult) -> ExitCode:
 
 def _view_sink(directory: Path) -> RerunSink:
     """The live rerun view of ``--view``: a viewer where there is a display, else ``.rrd`` files in ``directory``."""
-    from pcnl_rig.recording.rerun_sink import live_view
+    from pcnl_rig.recording.rerun_sink import live_view  # imported here: rerun (~0.35 s) only for --view
 
     sink = live_view(directory / "view.mcap")
     if sink.save_path is not None:

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from pcnl_rig.model.batch import batch_from_overrides
 from pcnl_rig.model.params import ModelParams
 from pcnl_rig.model.presets import preset
 from pcnl_rig.model.scenarios import deflection, first_contact, reach_target
@@ -191,8 +192,6 @@ def trend_design() -> tuple[np.ndarray, np.ndarray]:
 
 def _trend_rows(params: ModelParams) -> list[ReproRow]:
     from scipy.stats import spearmanr
-
-    from pcnl_rig.model.batch import batch_from_overrides
 
     angle, length = trend_design()
     out = reach_target(batch_from_overrides(params, {"deflection.force_angle_deg": angle,

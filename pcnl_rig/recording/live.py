@@ -45,6 +45,7 @@ def open_live_view(options: LiveOptions, directory: Path) -> Any:
 
     :raises RigError: the server or viewer could not be started.
     """
+    # Imported here: the viewer SDKs are heavy (rerun ~0.35 s) and this module loads with the CLI, for --live.
     if options.kind == "foxglove":
         from pcnl_rig.recording.foxglove_live import DEFAULT_PORT, FoxgloveLive
 

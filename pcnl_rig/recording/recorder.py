@@ -35,7 +35,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.well_known import SchemaEncoding
 
 from pcnl_rig import __version__
-from pcnl_rig.errors import RigError
+from pcnl_rig.errors import RecordingError, RigError
 from pcnl_rig.recording import encode, foxglove_types
 from pcnl_rig.recording import topics as t
 from pcnl_rig.recording.filelock import hold_write_lock
@@ -67,10 +67,6 @@ FailureListener = Callable[["RecordingError"], None]
 
 #: Recorders not yet closed, so a process that exits without closing one still finishes its file.
 _OPEN_RECORDERS: weakref.WeakSet[Recorder] = weakref.WeakSet()
-
-
-class RecordingError(RigError):
-    """The recording could not be opened, written or closed."""
 
 
 class LiveView(Protocol):

@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING, Any
 
 from pcnl_rig.config import LimitsConfig, RigConfig, ToolConfig, rig_from_dict
 from pcnl_rig.records import Pose
+from pcnl_rig.sim_doubles.ft300 import FT300Double
+from pcnl_rig.sim_doubles.ur import URControllerDouble
 from pcnl_rig.sim_doubles.world import GelScene, World
 
 if TYPE_CHECKING:
@@ -125,8 +127,6 @@ class SimRig:
     def __enter__(self) -> SimRig:
         try:
             if self._with_ur:
-                from pcnl_rig.sim_doubles.ur import URControllerDouble
-
                 options: dict[str, Any] = {
                     "frequency_hz": self.ur_frequency_hz,
                     "seed": self.seed,
@@ -136,8 +136,6 @@ class SimRig:
                 options.update(self._ur_options)
                 self.ur = self._stack.enter_context(URControllerDouble(self.world, **options))
             if self._with_ft300:
-                from pcnl_rig.sim_doubles.ft300 import FT300Double
-
                 ft_options: dict[str, Any] = {"seed": self.seed}
                 ft_options.update(self._ft300_options)
                 self.ft300 = self._stack.enter_context(FT300Double(self.world, **ft_options))

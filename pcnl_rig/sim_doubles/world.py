@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from pcnl_rig import model
 from pcnl_rig.config import GelVolumeConfig, ToolConfig
 from pcnl_rig.records import Pose, Wrench, rotvec_to_matrix
 from pcnl_rig.timebase import monotonic_ns
@@ -169,8 +170,6 @@ class World:
         tool: ToolConfig | None = None,
         dt_s: float = 0.002,
     ) -> None:
-        from pcnl_rig import model
-
         self.scene = scene if scene is not None else GelScene.default()
         self.params: ModelParams = model.model_params(params)
         self.tool = tool if tool is not None else ToolConfig()

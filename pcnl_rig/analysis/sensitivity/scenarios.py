@@ -16,8 +16,10 @@ from typing import Any
 
 import numpy as np
 
+from pcnl_rig import model
 from pcnl_rig.analysis.sensitivity.spec import ModelSource, Param, ScenarioSpec, param_name
 from pcnl_rig.errors import ConfigError, RigError
+from pcnl_rig.model import stack_params
 
 #: Paths the synthetic scenario reads (any not given defaults to 0.5).
 SYNTHETIC_PATHS = ("synthetic.a", "synthetic.b", "synthetic.c")
@@ -68,8 +70,6 @@ def resolve_base(source: ModelSource, scenario: ScenarioSpec) -> Any:
     """
     if scenario.kind == "synthetic":
         return None
-    from pcnl_rig import model
-
     return model.model_params(Path(source.params_file) if source.params_file else source.preset)
 
 
@@ -86,8 +86,6 @@ def _load_callable(ref: str) -> BatchFunction:
 
 def _base_values(base: Any) -> dict[str, float]:
     """Every batch-varying field of the base parameters, by dotted path."""
-    from pcnl_rig.model import stack_params
-
     return {path: float(arr[0]) for path, arr in stack_params([base]).values.items()}
 
 
@@ -133,8 +131,6 @@ def run_scenario(scenario: ScenarioSpec, base: Any, overrides: Mapping[str, np.n
         return synthetic(overrides)
     if scenario.kind == "callable":
         return _load_callable(scenario.function)(base, overrides)
-    from pcnl_rig import model
-
     batch = model.batch_from_overrides(base, dict(overrides))
     # The scenario kinds are named after the model's batch functions: first_contact, reach_target, deflection.
     fn = getattr(model, scenario.kind)

@@ -13,11 +13,13 @@ import pandas as pd
 from pcnl_rig.analysis.sensitivity.execute import ProgressCallback, execute
 from pcnl_rig.analysis.sensitivity.findings import FindingCheck, check_findings
 from pcnl_rig.analysis.sensitivity.measures import compute_measures
+from pcnl_rig.analysis.sensitivity.report import write_report
 from pcnl_rig.analysis.sensitivity.sampling import draw_samples, draw_sobol_samples
 from pcnl_rig.analysis.sensitivity.scenarios import resolve_base
 from pcnl_rig.analysis.sensitivity.sobol import sobol_indices
 from pcnl_rig.analysis.sensitivity.spec import StudySpec, param_name
 from pcnl_rig.errors import RigError
+from pcnl_rig.validation import validate
 
 if TYPE_CHECKING:
     from distributed import Client
@@ -135,8 +137,6 @@ def write_results(result: StudyResult, out_dir: str | Path, *, report: bool = Tr
         files["sobol"] = out / "sobol.parquet"
         _write_parquet(result.sobol, files["sobol"], meta)
     if report:
-        from pcnl_rig.analysis.sensitivity.report import write_report
-
         files.update(write_report(result, out))
     result.files.update(files)
     return files
@@ -145,8 +145,6 @@ def write_results(result: StudyResult, out_dir: str | Path, *, report: bool = Tr
 def load_samples(path: str | Path) -> tuple[pd.DataFrame, StudySpec]:
     """Read a ``samples.parquet`` written by :func:`write_results`, with the spec that made it."""
     import pyarrow.parquet as pq
-
-    from pcnl_rig.validation import validate
 
     table = pq.read_table(path)
     meta = table.schema.metadata or {}

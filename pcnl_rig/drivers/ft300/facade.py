@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 from pcnl_rig.drivers.ft300.backend import FT300Backend
 from pcnl_rig.drivers.ft300.events import FT300Counters, LinkState, SensorChangedEvent, StallEvent
 from pcnl_rig.drivers.ft300.identity import FT300Identity
+from pcnl_rig.drivers.ft300.serial_backend import SerialBackend
 from pcnl_rig.drivers.ft300.timing import (
     DEFAULT_STALL_S,
     MAX_FOLLOW_ON_SPAN_NS,
@@ -28,6 +29,7 @@ from pcnl_rig.drivers.ft300.timing import (
     burst_stamps,
     follow_on_stamps,
 )
+from pcnl_rig.drivers.ft300.urcap_backend import UrcapBackend
 from pcnl_rig.errors import RigConnectionError, RigError, RigTimeoutError
 from pcnl_rig.records import Wrench, WrenchSample
 from pcnl_rig.timebase import monotonic_ns
@@ -105,13 +107,9 @@ class FT300:
         """The sensor described by a rig file's ``[ft300]`` section (serial or URCap by ``cfg.transport``)."""
         backend: FT300Backend
         if cfg.transport == "urcap":
-            from pcnl_rig.drivers.ft300.urcap_backend import UrcapBackend
-
             backend = UrcapBackend(cfg.urcap_host, stream_port=cfg.urcap_stream_port,
                                    command_port=cfg.urcap_command_port)
         else:
-            from pcnl_rig.drivers.ft300.serial_backend import SerialBackend
-
             backend = SerialBackend(cfg.port, baudrate=cfg.baudrate, slave_id=cfg.slave_id)
         return cls(backend, stall_timeout_s=cfg.stall_timeout_s, zero_samples=cfg.zero_samples)
 
@@ -119,8 +117,6 @@ class FT300:
     def serial(cls, port: str, *, baudrate: int = 19200, stall_timeout_s: float = DEFAULT_STALL_S,
                reconnect: bool = True, reconnect_timeout_s: float = 60.0) -> FT300:
         """An FT300 on a serial port path, pyserial URL, or ``"auto"``."""
-        from pcnl_rig.drivers.ft300.serial_backend import SerialBackend
-
         return cls(SerialBackend(port, baudrate=baudrate), stall_timeout_s=stall_timeout_s, reconnect=reconnect,
                    reconnect_timeout_s=reconnect_timeout_s)
 
@@ -128,8 +124,6 @@ class FT300:
     def urcap(cls, host: str, *, stream_port: int = 63351, command_port: int = 63350,
               stall_timeout_s: float = DEFAULT_STALL_S, reconnect: bool = True) -> FT300:
         """An FT300 on a UR wrist, through Robotiq's URCap."""
-        from pcnl_rig.drivers.ft300.urcap_backend import UrcapBackend
-
         return cls(UrcapBackend(host, stream_port=stream_port, command_port=command_port),
                    stall_timeout_s=stall_timeout_s, reconnect=reconnect)
 

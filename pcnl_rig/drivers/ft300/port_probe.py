@@ -16,6 +16,7 @@ from typing import Protocol
 
 from pcnl_rig.drivers.ft300 import codec
 from pcnl_rig.drivers.ft300.identity import is_ft300_firmware
+from pcnl_rig.drivers.ft300.serial_session import SerialSession
 from pcnl_rig.drivers.ft300.stream_parser import StreamParser
 from pcnl_rig.errors import RigConnectionError, RigError
 
@@ -63,27 +64,25 @@ def probe(port: str, *, baudrate: int = 19200, slave_id: int = codec.SLAVE_ID, l
 
     :raises RigError: not an FT300 (the message says what was seen).
     """
-    from pcnl_rig.drivers.ft300.serial_backend import SerialBackend
-
-    backend = SerialBackend(port, baudrate=baudrate, slave_id=slave_id, retries=0, jam_timeout_s=1.0)
+    session = SerialSession(port, baudrate=baudrate, slave_id=slave_id, retries=0, jam_timeout_s=1.0)
     try:
-        backend.link.open()
+        session.link.open()
         heard = bytearray()
         end = time.monotonic() + listen_s
         while (left := end - time.monotonic()) > 0:
-            heard += backend.link.read_some(left)
+            heard += session.link.read_some(left)
         if heard:
             frames = StreamParser().feed(heard)
             if len(frames) < 2:
                 raise RigConnectionError(f"another device talks on it ({len(heard)} bytes in {listen_s:g} s, no FT300 "
                                          "stream frames): left alone")
-            regs = backend.jam()  # an FT300 streaming: now it may be jammed
+            regs = session.jam()  # an FT300 streaming: now it may be jammed
         else:
-            regs = backend.modbus_read(codec.REG_FIRMWARE, 3)
+            regs = session.modbus_read(codec.REG_FIRMWARE, 3)
         if not regs or not is_ft300_firmware(regs[0]):
             raise RigConnectionError("a Modbus device answers, but not as an FT300")
     finally:
-        backend.disconnect()
+        session.disconnect()
 
 
 def find_ft300_port(candidates: Sequence[str] | None = None, *, baudrate: int = 19200,

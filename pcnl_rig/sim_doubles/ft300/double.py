@@ -43,6 +43,7 @@ from pcnl_rig.records import Wrench
 from pcnl_rig.sim_doubles.ft300.faults import FALSE_HEADER_COUNTS, FT300Faults
 from pcnl_rig.sim_doubles.ft300.sensor_model import SensorErrorModel, SensorErrors
 from pcnl_rig.sim_doubles.ft300.sources import WrenchSource
+from pcnl_rig.sim_doubles.ft300.urcap_server import UrcapServer
 from pcnl_rig.timebase import monotonic_ns
 
 log = logging.getLogger(__name__)
@@ -154,8 +155,6 @@ class FT300Double:
         self._thread = threading.Thread(target=self._serial_loop, name="ft300-double-serial", daemon=True)
         self._thread.start()
         if self._urcap_wanted:
-            from pcnl_rig.sim_doubles.ft300.urcap_server import UrcapServer
-
             host, sport, cport = self._urcap_args
             server = UrcapServer(self.reading_at, self._registers, host=host, stream_port=sport, command_port=cport)
             server.start()

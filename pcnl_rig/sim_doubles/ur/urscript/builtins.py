@@ -14,16 +14,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pcnl_rig.drivers.ur.kinematics import UR5Kinematics, matrix_to_pose, pose_to_matrix
+from pcnl_rig.drivers.ur.kinematics import UR5Kinematics, fast_rotvec, matrix_to_pose, pose_to_matrix
 from pcnl_rig.drivers.ur.rtde_variables import INPUT_VARIABLES
 from pcnl_rig.errors import RigError
-from pcnl_rig.records import Pose
+from pcnl_rig.records import Pose, rotvec_to_matrix
 from pcnl_rig.sim_doubles.ur.urscript.errors import ScriptRuntimeError
 from pcnl_rig.sim_doubles.ur.urscript.values import URPose, as_bool, is_number, num, to_str, type_name, vec
+from pcnl_rig.sim_doubles.ur.urscript.waits import SYNC, MotionDone, RampDone, Sampled, Until
 
 if TYPE_CHECKING:
     from pcnl_rig.sim_doubles.ur.urscript.runtime import ScriptProgram
-
 
 @dataclass(frozen=True, slots=True)
 class Builtin:
@@ -121,12 +121,10 @@ def movej(rt: ScriptProgram, q: Any, a: Any, v: Any, t: Any, r: Any) -> Generato
 
 
 def _done(seg: Any) -> Any:
-    from pcnl_rig.sim_doubles.ur.urscript.runtime import SYNC, MotionDone
     return MotionDone(seg) if seg is not None else SYNC
 
 
 def _speed_wait(rt: ScriptProgram, seg: Any, t: Any, what: str) -> Any:
-    from pcnl_rig.sim_doubles.ur.urscript.runtime import RampDone, Until
     duration = float(num(_opt(t, 0.0), f"{what} t"))
     if duration > 0:
         return Until(rt.arm.t + max(duration, rt.period))
@@ -176,14 +174,12 @@ def servoj(rt: ScriptProgram, q: Any, a: Any, v: Any, t: Any, lookahead_time: An
         raise ScriptRuntimeError(f"servoj: lookahead_time {to_str(look)} outside 0.03 to 0.2 s")
     if not 100 <= g <= 2000:
         raise ScriptRuntimeError(f"servoj: gain {to_str(g)} outside 100 to 2000")
-    from pcnl_rig.sim_doubles.ur.urscript.runtime import Sampled
     seg = rt.arm.servoj(tuple(vec(q, 6, "servoj q")), duration)
     yield from rt.command_motion(seg, Sampled(rt.arm.seg_t0 + duration), True, 10.0)
 
 
 @builtin("servoc", "pose", "a", "v", "r", required=1, timed=True)
 def servoc(rt: ScriptProgram, pose: Any, a: Any, v: Any, r: Any) -> Generator[Any, None, None]:
-    from pcnl_rig.sim_doubles.ur.urscript.runtime import Until
     rt.may_move("servoc")
     arm = rt.arm
     target = _pose(pose, "servoc pose")
@@ -200,14 +196,12 @@ def servoc(rt: ScriptProgram, pose: Any, a: Any, v: Any, r: Any) -> Generator[An
 
 @builtin("sync", timed=True)
 def sync(rt: ScriptProgram) -> Generator[Any, None, None]:
-    from pcnl_rig.sim_doubles.ur.urscript.runtime import SYNC
     rt.may_move("sync()")
     yield SYNC
 
 
 @builtin("sleep", "t", timed=True)
 def sleep(rt: ScriptProgram, t: Any) -> Generator[Any, None, None]:
-    from pcnl_rig.sim_doubles.ur.urscript.runtime import Until
     rt.may_move("sleep()")
     duration = float(num(t, "sleep t"))
     if duration < 0:
@@ -573,8 +567,6 @@ def point_dist(rt: ScriptProgram, a: Any, b: Any) -> float:
 
 @builtin("interpolate_pose", "p_from", "p_to", "alpha")
 def interpolate_pose(rt: ScriptProgram, a: Any, b: Any, alpha: Any) -> URPose:
-    from pcnl_rig.drivers.ur.kinematics import fast_rotvec
-    from pcnl_rig.records import rotvec_to_matrix
     pa, pb = vec(a, 6, "interpolate_pose p_from"), vec(b, 6, "interpolate_pose p_to")
     f = float(num(alpha, "alpha"))
     r0, r1 = _rot(pa), _rot(pb)

@@ -22,6 +22,7 @@ from pcnl_rig.sim_doubles.ur.motion import ServoJ
 from pcnl_rig.sim_doubles.ur.urscript.compiler import CompiledProgram, Frame, FunctionDef
 from pcnl_rig.sim_doubles.ur.urscript.errors import Halt, ScriptError, ScriptRuntimeError
 from pcnl_rig.sim_doubles.ur.urscript.values import ThreadHandle
+from pcnl_rig.sim_doubles.ur.urscript.waits import PREEMPTED, OnArm, Wait
 
 if TYPE_CHECKING:
     from pcnl_rig.sim_doubles.ur.arm import SimArm
@@ -35,79 +36,13 @@ CRITICAL_LIMIT = 20 * LOOP_BUDGET
 TOO_MUCH_BEHIND = "Runtime is too much behind"
 
 
-class Wait:
-    """What a thread waits for; ready is checked once per cycle before the thread would run."""
-
-    __slots__ = ()
-
-    def ready(self, rt: ScriptProgram) -> bool:
-        return True
-
-
-class Sync(Wait):
-    """``sync()`` and pre-emption: the rest of this cycle."""
-
-    __slots__ = ()
-
-
-SYNC = Sync()
-PREEMPTED = Sync()
-
-
-class Until(Wait):
-    __slots__ = ("t",)
-
-    def __init__(self, t: float) -> None:
-        self.t = t
-
-    def ready(self, rt: ScriptProgram) -> bool:
-        return rt.arm.t >= self.t - 1e-9
-
-
-class MotionDone(Wait):
-    """Until the segment has been run to its end (or replaced by another command)."""
-
-    __slots__ = ("seg",)
-
-    def __init__(self, seg: object) -> None:
-        self.seg = seg
-
-    def ready(self, rt: ScriptProgram) -> bool:
-        return rt.arm.segment is not self.seg
-
-
-class RampDone(Wait):
-    """``speedl``/``speedj`` without ``t``: until the commanded speed is reached."""
-
-    __slots__ = ("seg", "t")
-
-    def __init__(self, seg: object, t: float) -> None:
-        self.seg = seg
-        self.t = t
-
-    def ready(self, rt: ScriptProgram) -> bool:
-        return rt.arm.segment is not self.seg or rt.arm.t >= self.t - 1e-9
-
-
-class Sampled(Wait):
-    """Until the motion has been sampled up to controller time ``t`` (``servoj``: its target reached)."""
-
-    __slots__ = ("t",)
-
-    def __init__(self, t: float) -> None:
-        self.t = t
-
-    def ready(self, rt: ScriptProgram) -> bool:
-        return rt.arm.state_t >= self.t - 1e-9
-
-
 class Joined(Wait):
     __slots__ = ("thread",)
 
     def __init__(self, thread: ScriptThread) -> None:
         self.thread = thread
 
-    def ready(self, rt: ScriptProgram) -> bool:
+    def ready(self, rt: OnArm) -> bool:
         return self.thread.done
 
 
