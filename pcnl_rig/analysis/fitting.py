@@ -433,12 +433,6 @@ class _FitState:
     retract_speeds: bool
 
 
-def _fit_state(traces: Sequence[NeedleTrace], segs: Sequence[Segmentation], lead_mm: float) -> _FitState:
-    out: list[_FitState] = []
-    _fit(traces, None, segs, lead_mm, state_out=out)
-    return out[0]
-
-
 def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
          segmentations: Sequence[Segmentation] | None, lead_mm: float, *, shared_puncture: bool = False,
          state_out: list[_FitState] | None = None, warm: tuple[OkamuraFit, Sequence[int]] | None = None) -> OkamuraFit:
@@ -655,9 +649,13 @@ def _fit_profiled(traces: Sequence[NeedleTrace], segs: list[Segmentation], optio
     best = 2.0 if grid[-1] > 2.0 else float(grid[grid.size // 2])
     chi2 = np.zeros(grid.size)
     for _ in range(2):  # contact depths and weights from a full fit at the current best, then the profile again
-        state = _fit_state(traces, [_puncture_at_depth(t, s, best) for t, s in zip(traces, segs, strict=True)],
-                           lead_mm)
-        chi2 = np.array([_chi2_at(traces, segs, float(x), lead_mm, state) for x in grid])
+        # The reference fit keeps the loading's curvature: the profile holds its contact depths fixed, and held at
+        # those of a straight-loading fit instead it lost the seeded gel series' puncture (the fit tests' and the
+        # truth test's read no puncture, or none determined).
+        out: list[_FitState] = []
+        _fit(traces, None, [_puncture_at_depth(t, s, best) for t, s in zip(traces, segs, strict=True)], lead_mm,
+             state_out=out)
+        chi2 = np.array([_chi2_at(traces, segs, float(x), lead_mm, out[0]) for x in grid])
         best = float(grid[int(np.argmin(chi2))])
     accepted = grid[chi2 - chi2.min() <= _PROFILE_CHI2]
     lo_mm, hi_mm = float(accepted.min()), float(accepted.max())
@@ -835,7 +833,7 @@ def _puncture(data: list[_RunData], problem: _Problem, p: np.ndarray, cov: np.nd
     k = problem.n_shared
     ia1, ia2 = problem.idx["a1_n_per_mm"], problem.idx.get("a2_n_per_mm2")
     a1, a2 = float(p[ia1]), (float(p[ia2]) if ia2 is not None else 0.0)
-    fp_vals, fp_var, xp_vals = [], [], []
+    fp_vals, fp_var, xp_vals, grads = [], [], [], []
     for i, d in enumerate(data):
         if d.seg.first_puncture is None:
             continue
@@ -849,19 +847,11 @@ def _puncture(data: list[_RunData], problem: _Problem, p: np.ndarray, cov: np.nd
         fp_vals.append(a1 * xp + a2 * xp * xp)
         fp_var.append(float(grad @ cov @ grad))
         xp_vals.append(float(xp))
+        grads.append(grad)
     n_p = len(fp_vals)
     fp, xp_mean = float(np.mean(fp_vals)), float(np.mean(xp_vals))
     if shared:
-        grad_mean = np.zeros(p.size)
-        for i, d in enumerate(data):
-            if d.seg.first_puncture is None:
-                continue
-            j = d.seg.first_puncture.index
-            xp = 0.5 * (d.trace.depth_mm[j] + d.trace.depth_mm[min(j + 1, len(d.trace) - 1)]) - p[k + i]
-            grad_mean[ia1] += xp / n_p
-            if ia2 is not None:
-                grad_mean[ia2] += xp * xp / n_p
-            grad_mean[k + i] -= (a1 + 2 * a2 * xp) / n_p
+        grad_mean = np.mean(grads, axis=0)  # the mean threshold's gradient: its variance with the covariances
         nan = float("nan")
         return {"puncture_force_n": _estimate(fp, float(np.sqrt(max(float(grad_mean @ cov @ grad_mean), 0.0))), dof),
                 "puncture_depth_mm": Estimate(xp_mean, nan, nan, nan)}
