@@ -7,6 +7,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
 from pcnl_rig.config import LimitsConfig
 from pcnl_rig.recording.loader import RunLoadError, load_run
 from pcnl_rig.sim_doubles.simrig import SIM_STALE_S
@@ -33,39 +35,9 @@ def fast_protocol_dict() -> dict[str, Any]:
 
 
 def write_protocol(tmp_path: Path, data: dict[str, Any]) -> Path:
-    """Write a protocol mapping as TOML (a tiny writer: the protocol uses tables, arrays of tables and scalars)."""
-    lines: list[str] = []
-
-    def value(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return '"' + v.replace('"', '\\"') + '"'
-        if isinstance(v, list):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        return repr(v)
-
-    def table(prefix: str, t: dict[str, Any], header: str) -> None:
-        lines.append(header)
-        sub = []
-        for k, v in t.items():
-            if isinstance(v, dict):
-                sub.append((k, v))
-            else:
-                lines.append(f"{k} = {value(v)}")
-        for k, v in sub:
-            table(f"{prefix}.{k}", v, f"[{prefix}.{k}]")
-
-    for key, v in data.items():
-        if isinstance(v, dict):
-            table(key, v, f"[{key}]")
-        elif isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                table(key, item, f"[[{key}]]")
-        else:
-            lines.insert(0, f"{key} = {value(v)}")
+    """Write a protocol mapping as TOML."""
     path = tmp_path / "p.toml"
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    path.write_text(tomli_w.dumps(data), encoding="utf-8")
     return path
 
 

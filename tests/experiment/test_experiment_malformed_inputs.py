@@ -78,7 +78,7 @@ CASES = [
     Case("not UTF-8", protocol_text=lambda t: t.replace("# The thesis", "# Th\xe9se").encode("latin-1"),
          expect=["not UTF-8", "byte 0x", "save it as UTF-8"], names="protocol file"),
     Case("TOML syntax error", protocol_text=lambda t: t.replace("[gel]", "[gel"),
-         expect=["not valid TOML", "line 7", "fix that line"], names="protocol file"),
+         expect=["not valid TOML", "line {line of [gel}", "fix that line"], names="protocol file"),
     Case("NaN in a site", _site(surface=[0.4, float("nan"), 0.1]),
          expect=["sites[0].surface[1]", "nan", "finite number", "≤ 2"]),
     Case("infinite speed", _set("series", speeds_mm_s=[float("inf")]),
@@ -197,7 +197,13 @@ def test_malformed_input_is_refused_before_motion(case: Case, tmp_path: Path,
     assert message.startswith("error: ") and "\n" not in message, err  # one line
     if case.names:
         assert str(rig if case.names == "rig" else protocol) in message
+    written = protocol.read_bytes().decode("utf-8", "replace").splitlines()
+    # "{line of X}": the 1-based line of the written file where X starts (the line the error must name).
     for word in case.expect:
+        if "{line of " in word:
+            mark = word[word.index("{line of ") + 9:word.index("}")]
+            line = next(i for i, text in enumerate(written, 1) if text.startswith(mark))
+            word = word.replace(f"{{line of {mark}}}", str(line))
         assert word in message, f"{word!r} not in {message!r}"
     if case.names in ("protocol", "rig"):
         assert "field '" in message and "(allowed: " in message
