@@ -87,6 +87,11 @@ class _RunData:
     force: np.ndarray  # baseline removed
 
 
+def _run_data(traces: Sequence[NeedleTrace], segs: Sequence[Segmentation]) -> list[_RunData]:
+    """Each run with its segmentation and its force less the baseline before motion."""
+    return [_RunData(t, s, t.force_n - s.baseline_n) for t, s in zip(traces, segs, strict=True)]
+
+
 def _lag1(residual_blocks: Sequence[np.ndarray]) -> float:
     """Pooled lag-1 autocorrelation of residuals, each block a contiguous run of samples."""
     num = den = 0.0
@@ -447,7 +452,7 @@ def _fit(traces: Sequence[NeedleTrace], options: SegmentOptions | None,
     if not traces:
         raise RigError("fit: no runs given")
     segs = list(segmentations) if segmentations is not None else [segment(t, options) for t in traces]
-    data = [_RunData(t, s, t.force_n - s.baseline_n) for t, s in zip(traces, segs, strict=True)]
+    data = _run_data(traces, segs)
     notes: list[str] = []
     punctured = [d for d in data if d.seg.first_puncture is not None]
     if not punctured:
@@ -610,8 +615,7 @@ def _chi2_at(traces: Sequence[NeedleTrace], segs: Sequence[Segmentation], depth_
              ref: _FitState) -> float:
     """The fit's weighted residual sum of squares with every run's puncture ``depth_mm`` below its contact, the
     contact depths and phase weights held at ``ref``'s (the rest is then linear least squares: fast)."""
-    data = [_RunData(t, s, t.force_n - s.baseline_n) for t, s in
-            zip(traces, (_puncture_at_depth(t, s, depth_mm) for t, s in zip(traces, segs, strict=True)), strict=True)]
+    data = _run_data(traces, [_puncture_at_depth(t, s, depth_mm) for t, s in zip(traces, segs, strict=True)])
     blocks = _blocks(data, lead_mm)
     problem = _Problem(blocks, len(data), ref.multi_speed, any(b.stage == "retraction" for b in blocks),
                        linear_loading=True, retract_speeds=ref.retract_speeds)
@@ -726,7 +730,7 @@ def _flag_lack_of_fit(fit: OkamuraFit, traces: Sequence[NeedleTrace], segs: Sequ
     if fit.solution is None:
         return fit
     names, p = fit.solution
-    data = [_RunData(t, s, t.force_n - s.baseline_n) for t, s in zip(traces, segs, strict=True)]
+    data = _run_data(traces, segs)
     blocks = _blocks(data, lead_mm)
     problem = _Problem(blocks, len(data), "damping_n_s_per_mm2" in names, "retract_friction_n_per_mm" in names,
                        linear_loading="a2_n_per_mm2" not in names,

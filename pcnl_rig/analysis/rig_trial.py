@@ -94,12 +94,13 @@ def insert_phase_events(run: RunLike, ins: RigInsertion,
     :param options: a puncture drop and window given by the user (``--puncture-drop``, ``--puncture-window``); the
         defaults are the run summary's, so that without them both report the same punctures.
     """
-    opt = options or SegmentOptions()
     s = insert_samples(run, ins)
-    if s is None:
-        return None
-    return (insertion_events(s.depth_mm, s.force_n, puncture_drop_n=opt.puncture_drop_n,
-                             window_mm=opt.puncture_window_mm), s.t_s)
+    return None if s is None else (_events(s, options or SegmentOptions()), s.t_s)
+
+
+def _events(s: InsertSamples, opt: SegmentOptions) -> InsertionEvents:
+    return insertion_events(s.depth_mm, s.force_n, puncture_drop_n=opt.puncture_drop_n,
+                            window_mm=opt.puncture_window_mm)
 
 
 def punctures_on_trace(ev: InsertionEvents, t_samples: np.ndarray, trace: NeedleTrace) -> list[PunctureEvent]:
@@ -134,10 +135,10 @@ def measured_run(run: RunLike, options: SegmentOptions | None = None, name: str 
     trace = trace_from_run(run, name)
     opt = options or SegmentOptions()
     ins = rig_insertion(run)
-    found = insert_phase_events(run, ins, opt) if ins is not None else None
-    if ins is None or found is None:
+    samples = insert_samples(run, ins) if ins is not None else None
+    if ins is None or samples is None:
         return MeasuredRun(trace, opt)
-    ev, t_samples = found
     return MeasuredRun(trace, replace(opt, surface_depth_mm=0.0, speed_mm_s=ins.speed_mm_s,
                                       stroke_window_s=(ins.t_start_s, ins.t_end_s)),
-                       punctures_on_trace(ev, t_samples, trace), registered=True, insert=insert_samples(run, ins))
+                       punctures_on_trace(_events(samples, opt), samples.t_s, trace), registered=True,
+                       insert=samples)
